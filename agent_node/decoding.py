@@ -1,0 +1,75 @@
+"""Stimulation frames -> the generative model's observation: (ball_x_bin, ball_y_bin, paddle_y_bin).
+
+The inverse of stim_encoder.encoding for sensory frames. Feedback frames decode to the outcome they signal
+(predictable -> hit, unpredictable -> miss), which is how an agent learns: like a culture on the rig, it is
+told about hits and misses only through its stimulation.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Optional
+
+from stim_encoder.encoding import (
+    ELECTRODES, KINDS, MAX_RATE_HZ, MIN_RATE_HZ, N_BALL_X_BINS, N_BALL_Y_BINS, N_PADDLE_Y_BINS, N_SENSORY, Frame,
+)
+
+N_STATES = N_BALL_X_BINS * N_BALL_Y_BINS * N_PADDLE_Y_BINS  # 2432
+
+
+class DecodeError(ValueError):
+    """A frame that no encoder of this rig could have produced."""
+
+
+class Observation(NamedTuple):
+    ball_x_bin: int  # 0..37, 0 nearest the paddle
+    ball_y_bin: int  # 0..7, 0 at the bottom
+    paddle_y_bin: int  # 0..7, 0 at the bottom
+
+    @property
+    def index(self) -> int:
+        """Joint state index 0..2431 (ball-x major, paddle-y minor)."""
+        return (self.ball_x_bin * N_BALL_Y_BINS + self.ball_y_bin) * N_PADDLE_Y_BINS + self.paddle_y_bin
+
+    @staticmethod
+    def from_index(index: int) -> "Observation":
+        if not 0 <= index < N_STATES:
+            raise ValueError(f"state index {index} outside 0..{N_STATES - 1}")
+        rest, py = divmod(index, N_PADDLE_Y_BINS)
+        bx, by = divmod(rest, N_BALL_Y_BINS)
+        return Observation(bx, by, py)
+
+
+class Decoded(NamedTuple):
+    kind: str
+    observation: Optional[Observation]  # set for sensory frames only
+    outcome: Optional[str]  # 'hit' for predictable, 'miss' for unpredictable feedback, else None
+
+
+def decode(frame: Frame) -> Decoded:
+    """Decode one frame; raise DecodeError for anything malformed."""
+    if frame.kind not in KINDS:
+        raise DecodeError(f"unknown frame kind {frame.kind!r}")
+    n = len(ELECTRODES)
+    if not (len(frame.rate_hz) == len(frame.amplitude_mv) == len(frame.pulse_width_us) == n):
+        raise DecodeError(f"a frame has {n} channels per field, got {len(frame.rate_hz)}")
+    for v in frame.rate_hz + frame.amplitude_mv + frame.pulse_width_us:
+        if not math.isfinite(v) or v < 0:
+            raise DecodeError(f"channel value {v!r} is not a finite non-negative number")
+    if frame.kind == "predictable":
+        return Decoded(frame.kind, None, "hit")
+    if frame.kind == "unpredictable":
+        return Decoded(frame.kind, None, "miss")
+    if frame.kind == "none":
+        return Decoded(frame.kind, None, None)
+    sensory = [i for i in range(N_SENSORY) if frame.rate_hz[i] > 0]
+    proprio = [i - N_SENSORY for i in range(N_SENSORY, n) if frame.rate_hz[i] > 0]
+    if len(sensory) != 1 or len(proprio) != 1:
+        raise DecodeError(f"a sensory frame stimulates one sensory and one proprioceptive electrode, "
+                          f"got {len(sensory)} and {len(proprio)}")
+    rate = frame.rate_hz[sensory[0]]
+    if rate != round(rate) or not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise DecodeError(f"ball-x rate {rate!r} Hz is not one of the 38 integer rates 4-41 Hz")
+    bx = int(MAX_RATE_HZ - rate)
+    if not (0 <= sensory[0] < N_BALL_Y_BINS and 0 <= proprio[0] < N_PADDLE_Y_BINS):
+        raise DecodeError("electrode index out of range")
+    return Decoded(frame.kind, Observation(bx, sensory[0], proprio[0]), None)

@@ -1,0 +1,73 @@
+"""Loopback-only DDS for every process the rig starts, and a fresh ROS_DOMAIN_ID per run.
+
+The environment returned by `loopback_env` is what each node process gets: rmw_fastrtps_cpp, the shipped
+Fast DDS profile (127.0.0.1 only, no multicast, no shared memory), ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+and the run's own domain. Going beyond localhost is a deliberate user choice (`--lab-network PROFILE.xml`
+in `rig run`), never a default.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+from pathlib import Path
+from typing import Dict, Optional
+
+PROFILE = Path(__file__).with_name("fastdds_loopback.xml")
+DOMAIN_RANGE = range(1, 101)  # Fast DDS port arithmetic stays valid far beyond this
+LOCK_DIR = Path(os.environ.get("RIG_LOCK_DIR", "/tmp"))
+
+
+def loopback_env(domain_id: int, base: Optional[Dict[str, str]] = None, profile: Path = PROFILE) -> Dict[str, str]:
+    env = dict(os.environ if base is None else base)
+    env.update({
+        "ROS_DOMAIN_ID": str(domain_id),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_STATIC_PEERS": "",
+        "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+        "FASTDDS_DEFAULT_PROFILES_FILE": str(profile),
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile),
+        "RMW_FASTRTPS_USE_QOS_FROM_XML": "0",
+        "PYTHONUNBUFFERED": "1",
+    })
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; the discovery range above replaces it
+    return env
+
+
+class DomainLease:
+    """Holds an exclusive lock on one ROS_DOMAIN_ID for the life of a run, so concurrent runs never share one."""
+
+    def __init__(self, domain_id: int, handle) -> None:
+        self.domain_id = domain_id
+        self._handle = handle
+
+    def release(self) -> None:
+        if self._handle is not None:
+            fcntl.flock(self._handle, fcntl.LOCK_UN)
+            self._handle.close()
+            self._handle = None
+
+    def __enter__(self) -> "DomainLease":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def lease_domain(preferred: Optional[int] = None, rng: Optional[random.Random] = None) -> DomainLease:
+    """Lock a free domain id (the preferred one if given and free)."""
+    candidates = list(DOMAIN_RANGE)
+    (rng or random.Random()).shuffle(candidates)
+    if preferred is not None:
+        candidates = [preferred]
+    for domain_id in candidates:
+        handle = open(LOCK_DIR / f"rig-ros-domain-{domain_id}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return DomainLease(domain_id, handle)
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}"
+                       if preferred is None else f"ROS_DOMAIN_ID {preferred} is in use by another run")
+

@@ -1,0 +1,90 @@
+"""The same cores as the node graph, wired directly in one process: fast sweeps and the graph's referee.
+
+One tick, exactly as the graph does it: the encoder turns the state into frames; the agent learns from each
+feedback frame and answers the sensory (or empty) frame of a RALLY tick; the game steps with that answer (in
+WAIT nothing is asked and the paddle is frozen). The ROS graph must give the same episode table for the same
+configuration and seed (tests/test_graph.py).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional
+
+from agent_node.agents import Agent, make_agent
+from agent_node.decoding import decode
+from pong_game_node.game import Action, Episode, Phase, PongGame, SessionLength
+from rig.seeding import session_streams
+from stim_encoder.encoding import SafetyEnvelope, StimEncoder, miss_wait_s
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    seed: int = 0
+    agent: str = "random"
+    agent_params: Dict[str, float] = field(default_factory=dict)
+    condition: str = "stimulus"
+    episodes: Optional[int] = 70
+    minutes: Optional[float] = None
+    tick_s: float = 0.06
+    envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
+
+    @property
+    def length(self) -> SessionLength:
+        return SessionLength(self.episodes, self.minutes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class SessionResult:
+    config: SessionConfig
+    episodes: List[Episode]
+    ticks: int
+    refused_frames: int
+    diagnostics: List[Dict[str, float]]  # one row per episode: the agent's diagnostics at its last act
+
+
+def build_cores(cfg: SessionConfig):
+    game = PongGame(tick_s=cfg.tick_s, miss_wait_s=miss_wait_s(cfg.condition))
+    encoder = StimEncoder(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s)
+    agent = make_agent(cfg.agent, **cfg.agent_params)
+    streams = session_streams(cfg.seed)
+    game.reset(rng=streams.game)
+    encoder.reset(rng=streams.encoder)
+    agent.reset(streams.agent)
+    return game, encoder, agent
+
+
+def agent_answer(agent: Agent, frames, phase: Phase) -> Action:
+    """What the agent node does with one tick's frames: learn from feedback, answer the last sensory frame."""
+    action = Action.STAY
+    for frame in frames:
+        decoded = decode(frame)
+        if decoded.outcome is not None:
+            agent.learn(decoded.outcome)
+        elif phase == Phase.RALLY:
+            action = agent.act(decoded.observation)
+    return action
+
+
+def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] = None) -> SessionResult:
+    game, encoder, agent = build_cores(cfg)
+    length = cfg.length
+    per_episode: List[Dict[str, float]] = []
+    last_diag: Dict[str, float] = {}
+    state = game.state
+    while True:
+        action = agent_answer(agent, encoder.encode(state), state.phase)
+        if state.phase == Phase.RALLY:
+            last_diag = agent.diagnostics()
+        if length.over(game):
+            break
+        n_before = len(game.episodes)
+        state = game.step(action)
+        if len(game.episodes) > n_before:
+            per_episode.append(dict(last_diag))
+            if on_episode:
+                on_episode(len(game.episodes))
+    return SessionResult(cfg, list(game.episodes), game.state.tick, encoder.refused, per_episode)

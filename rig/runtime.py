@@ -1,0 +1,41 @@
+"""What every node process does around its Node: init, spin until done or Ctrl-C, shut down cleanly."""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+
+def spin_node(make_node: Callable[[], "object"], args=None) -> int:
+    """Create the node, spin until its `finished` future completes (or SIGINT / SIGTERM), call its `close()`."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.finished)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # a crash is reported with its cause, and the node still closes
+        print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        code = 1
+        raise
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+def counted_warning(node, counter: dict, key: str, text: str, every: int = 100) -> None:
+    """Count a bad input and log it (the first time, then every `every`-th), never raise."""
+    counter[key] = counter.get(key, 0) + 1
+    n = counter[key]
+    if n == 1 or n % every == 0:
+        node.get_logger().warning(f"{text} ({key}: {n} so far)")

@@ -1,0 +1,226 @@
+"""Game state -> stimulation frames: the rig's place, rate and proprioceptive codes, feedback, safety envelope.
+
+Electrodes (16 channels in every frame):
+    s0..s7  sensory electrodes evenly spread along y (s0 at the bottom of the field)
+    p0..p7  proprioceptive electrodes (paddle position), a separate group
+
+Codes (one sensory frame per RALLY tick):
+    ball y      -> PLACE code: only electrode s[ball_y_bin] is stimulated        (8 bins over 0-600 px)
+    ball x      -> RATE code on that electrode: 38 rates 4-41 Hz, 1 Hz apart     (38 bins over 0-600 px)
+                   Assumption (PROTOCOL.md): the nearer the ball to the paddle, the higher the rate,
+                   so ball_x_bin 0 (x < 15.8 px) -> 41 Hz and ball_x_bin 37 -> 4 Hz.
+    paddle y    -> PLACE code: only electrode p[paddle_y_bin] is stimulated, at `proprio_rate_hz`
+                   (8 bins over the whole field, aligned with the ball-y bins, so "paddle bin = ball bin"
+                   means the paddle is level with the ball)
+
+Feedback (the rig's):
+    hit  -> PREDICTABLE: all 8 sensory electrodes together, 100 Hz, 100 ms, 75 mV (one frame, before the
+            sensory frame of the hit tick)
+    miss -> UNPREDICTABLE: 5 Hz for 4 s at 150 mV, each pulse on a sensory electrode drawn at random from the
+            encoder's own generator (one frame per pulse, at the tick the pulse falls in)
+
+Conditions of the biological study (what changes):
+    stimulus     the above (default)
+    silent       no hit feedback; the miss stimulation is replaced by silence of equal length
+    no-feedback  ball input only: no feedback, and no 4 s feedback period before the serve pause
+    rest         no sensory input at all (every RALLY tick sends an empty 'none' frame), no feedback
+
+Safety envelope: a frame with any channel above the maximum amplitude (mV), rate (Hz) or pulse width (us),
+or with a negative or non-finite value, is refused: it is never emitted, the refusal is counted, and an empty
+'none' frame takes the place of a refused sensory frame so that a closed loop waiting for an answer keeps
+going (a refused feedback frame is simply not sent).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from pong_game_node.game import FIELD_HEIGHT, FIELD_WIDTH, Event, GameState, Phase
+
+N_SENSORY = 8
+N_PROPRIO = 8
+N_BALL_X_BINS = 38
+N_BALL_Y_BINS = N_SENSORY
+N_PADDLE_Y_BINS = N_PROPRIO
+ELECTRODES: Tuple[str, ...] = tuple(f"s{i}" for i in range(N_SENSORY)) + tuple(f"p{i}" for i in range(N_PROPRIO))
+
+MIN_RATE_HZ = 4.0
+MAX_RATE_HZ = MIN_RATE_HZ + N_BALL_X_BINS - 1  # 41 Hz
+
+SENSORY_AMPLITUDE_MV = 75.0
+PULSE_WIDTH_US = 200.0  # per phase of the biphasic pulse
+PROPRIO_RATE_HZ = 20.0  # not given by the paper or the rig notes: a documented choice
+HIT_RATE_HZ = 100.0
+HIT_DURATION_S = 0.1
+MISS_RATE_HZ = 5.0
+MISS_DURATION_S = 4.0
+MISS_AMPLITUDE_MV = 150.0
+SERVE_PAUSE_S = 5.7  # after the 4 s miss feedback: the rig's 9.71 s from a miss to the next serve
+
+KINDS = ("sensory", "predictable", "unpredictable", "none")
+CONDITIONS = ("stimulus", "silent", "no-feedback", "rest")
+
+
+def ball_x_bin(x: float) -> int:
+    """Distance of the ball from the paddle (px) -> 0..37, 0 nearest the paddle."""
+    return int(min(max(math.floor(x / FIELD_WIDTH * N_BALL_X_BINS), 0), N_BALL_X_BINS - 1))
+
+
+def ball_y_bin(y: float) -> int:
+    return int(min(max(math.floor(y / FIELD_HEIGHT * N_BALL_Y_BINS), 0), N_BALL_Y_BINS - 1))
+
+
+def paddle_y_bin(y: float) -> int:
+    return int(min(max(math.floor(y / FIELD_HEIGHT * N_PADDLE_Y_BINS), 0), N_PADDLE_Y_BINS - 1))
+
+
+def rate_for_ball_x_bin(bin_x: int) -> float:
+    """The rate code: nearer is faster (bin 0 -> 41 Hz, bin 37 -> 4 Hz)."""
+    return MAX_RATE_HZ - bin_x
+
+
+def miss_wait_s(condition: str, feedback_s: float = MISS_DURATION_S, pause_s: float = SERVE_PAUSE_S) -> float:
+    """How long the game waits after a miss before it serves, per condition."""
+    check_condition(condition)
+    return pause_s if condition == "no-feedback" else feedback_s + pause_s
+
+
+def check_condition(condition: str) -> str:
+    if condition not in CONDITIONS:
+        raise ValueError(f"unknown condition {condition!r}; choose one of {', '.join(CONDITIONS)}")
+    return condition
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Stimulation for one tick window (or one feedback burst / pulse), per electrode in ELECTRODES order."""
+
+    tick: int
+    kind: str
+    rate_hz: Tuple[float, ...]
+    amplitude_mv: Tuple[float, ...]
+    pulse_width_us: Tuple[float, ...]
+
+    @staticmethod
+    def empty(tick: int, kind: str = "none") -> "Frame":
+        zeros = (0.0,) * len(ELECTRODES)
+        return Frame(tick, kind, zeros, zeros, zeros)
+
+    @staticmethod
+    def from_channels(tick: int, kind: str, channels: dict) -> "Frame":
+        """channels: electrode name -> (rate Hz, amplitude mV, pulse width us); others stay silent."""
+        rate, amp, width = [0.0] * len(ELECTRODES), [0.0] * len(ELECTRODES), [0.0] * len(ELECTRODES)
+        for name, (r, a, w) in channels.items():
+            i = ELECTRODES.index(name)
+            rate[i], amp[i], width[i] = float(r), float(a), float(w)
+        return Frame(tick, kind, tuple(rate), tuple(amp), tuple(width))
+
+
+@dataclass(frozen=True)
+class SafetyEnvelope:
+    """Hard limits on every emitted channel. Defaults are the rig's own maxima: nothing stronger goes out."""
+
+    max_amplitude_mv: float = 150.0
+    max_rate_hz: float = 100.0
+    max_pulse_width_us: float = 200.0
+
+    def violation(self, frame: Frame) -> Optional[str]:
+        """None if the frame is inside the envelope, else a one-line reason."""
+        for name, limit, values in (
+            ("amplitude", self.max_amplitude_mv, frame.amplitude_mv),
+            ("rate", self.max_rate_hz, frame.rate_hz),
+            ("pulse width", self.max_pulse_width_us, frame.pulse_width_us),
+        ):
+            for electrode, v in zip(ELECTRODES, values):
+                if not math.isfinite(v) or v < 0:
+                    return f"{name} on {electrode} is {v!r}: not a finite non-negative number"
+                if v > limit:
+                    return f"{name} on {electrode} is {v:g}, above the limit {limit:g}"
+        return None
+
+
+@dataclass
+class StimEncoder:
+    """Turns each GameState into the frames the rig would deliver. Owns its generator (miss electrodes)."""
+
+    condition: str = "stimulus"
+    envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
+    tick_s: float = 0.06
+    sensory_amplitude_mv: float = SENSORY_AMPLITUDE_MV
+    pulse_width_us: float = PULSE_WIDTH_US
+    proprio_rate_hz: float = PROPRIO_RATE_HZ
+    hit_rate_hz: float = HIT_RATE_HZ
+    miss_rate_hz: float = MISS_RATE_HZ
+    miss_duration_s: float = MISS_DURATION_S
+    miss_amplitude_mv: float = MISS_AMPLITUDE_MV
+
+    def __post_init__(self) -> None:
+        check_condition(self.condition)
+        self.refused = 0
+        self.last_refusal: Optional[str] = None
+        self._rng = np.random.default_rng()
+        self._pulses: dict = {}  # tick -> list of sensory electrode indices pulsed at that tick
+
+    def reset(self, seed: Optional[int] = None, rng: Optional[np.random.Generator] = None) -> None:
+        self._rng = rng if rng is not None else np.random.default_rng(seed)
+        self._pulses = {}
+        self.refused = 0
+        self.last_refusal = None
+
+    def encode(self, state: GameState) -> List[Frame]:
+        """All frames for this tick, in delivery order. The last frame of a RALLY tick is the one to answer."""
+        frames: List[Frame] = []
+        feedback = self.condition == "stimulus"
+        if state.phase == Phase.RALLY:
+            if state.event == Event.SERVE:
+                self._pulses = {}  # a wait cut short by configuration drops its unsent pulses
+            if state.event == Event.HIT and feedback:
+                frames.append(self._hit_frame(state.tick))
+            if self.condition == "rest":
+                frames.append(Frame.empty(state.tick))
+            else:
+                frames.append(self.sensory_frame(state))
+        else:
+            if state.event == Event.MISS and feedback:
+                self._schedule_miss_pulses(state.tick)
+            for electrode in self._pulses.pop(state.tick, []):
+                frames.append(Frame.from_channels(state.tick, "unpredictable", {
+                    f"s{electrode}": (self.miss_rate_hz, self.miss_amplitude_mv, self.pulse_width_us)}))
+        checked = (self._within_envelope(f) for f in frames)
+        return [f for f in checked if f is not None]
+
+    def sensory_frame(self, state: GameState) -> Frame:
+        by, bx, py = ball_y_bin(state.ball_y), ball_x_bin(state.ball_x), paddle_y_bin(state.paddle_y)
+        return Frame.from_channels(state.tick, "sensory", {
+            f"s{by}": (rate_for_ball_x_bin(bx), self.sensory_amplitude_mv, self.pulse_width_us),
+            f"p{py}": (self.proprio_rate_hz, self.sensory_amplitude_mv, self.pulse_width_us),
+        })
+
+    def _hit_frame(self, tick: int) -> Frame:
+        return Frame.from_channels(tick, "predictable", {
+            f"s{i}": (self.hit_rate_hz, self.sensory_amplitude_mv, self.pulse_width_us) for i in range(N_SENSORY)})
+
+    def _schedule_miss_pulses(self, miss_tick: int) -> None:
+        n_pulses = int(round(self.miss_duration_s * self.miss_rate_hz))
+        electrodes = self._rng.integers(0, N_SENSORY, size=n_pulses)
+        for i, e in enumerate(electrodes):
+            tick = miss_tick + int(round(i / self.miss_rate_hz / self.tick_s))
+            self._pulses.setdefault(tick, []).append(int(e))
+
+    def _within_envelope(self, frame: Frame) -> Optional[Frame]:
+        """The frame, or None if refused. A refused sensory frame becomes an empty one: a loop waits for it."""
+        reason = self.envelope.violation(frame)
+        if reason is None:
+            return frame
+        self.refused += 1
+        self.last_refusal = f"refused {frame.kind} frame at tick {frame.tick}: {reason}"
+        return Frame.empty(frame.tick) if frame.kind == "sensory" else None
+
+
+def frame_channels(frame: Frame) -> Sequence[Tuple[str, float, float, float]]:
+    """(electrode, rate, amplitude, pulse width) of the stimulated electrodes only."""
+    return [(e, r, a, w) for e, r, a, w in zip(ELECTRODES, frame.rate_hz, frame.amplitude_mv, frame.pulse_width_us)
+            if r > 0]
