@@ -73,3 +73,23 @@ def decode(frame: Frame) -> Decoded:
     if not (0 <= sensory[0] < N_BALL_Y_BINS and 0 <= proprio[0] < N_PADDLE_Y_BINS):
         raise DecodeError("electrode index out of range")
     return Decoded(frame.kind, Observation(bx, sensory[0], proprio[0]), None)
+
+
+class FeedbackGate:
+    """Turns feedback frames into outcomes, once per outcome: the 20 pulses of one miss sequence are one miss.
+
+    A miss is reported on the first unpredictable frame after a sensory (or empty) frame; further pulses of
+    the same sequence report nothing. Every predictable frame is one hit.
+    """
+
+    def __init__(self) -> None:
+        self._in_miss = False
+
+    def outcome(self, decoded: Decoded) -> Optional[str]:
+        if decoded.outcome == "miss":
+            first = not self._in_miss
+            self._in_miss = True
+            return "miss" if first else None
+        if decoded.outcome is None:
+            self._in_miss = False
+        return decoded.outcome

@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from agent_node.agents import make_agent
-from agent_node.decoding import DecodeError, decode
+from agent_node.decoding import DecodeError, FeedbackGate, decode
 from rig import contract as c
 from rig.runtime import counted_warning, spin_node
 from rig.seeding import session_streams
@@ -41,6 +41,7 @@ class AgentNode(Node):
         self.clock_ = c.SimClock(p["tick_s"])
         self.finished = Future()  # never completes: the orchestrator stops this node
         self.bad_input = {}
+        self.gate = FeedbackGate()
         qos = c.rig_qos()
         self.cmd_pub = self.create_publisher(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, qos)
         self.diag_pub = self.create_publisher(c.import_type(c.DIAGNOSTICS_TOPIC), c.DIAGNOSTICS_TOPIC, qos)
@@ -52,8 +53,10 @@ class AgentNode(Node):
         except (c.MalformedMessage, DecodeError) as exc:
             counted_warning(self, self.bad_input, "malformed_frames", f"ignored stimulation frame: {exc}")
             return
+        outcome = self.gate.outcome(decoded)
+        if outcome is not None:
+            self.agent.learn(outcome)
         if decoded.outcome is not None:
-            self.agent.learn(decoded.outcome)
             return
         action = self.agent.act(decoded.observation)
         self.cmd_pub.publish(c.cmd_to_msg(action, msg.header.stamp))

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional
 
 from agent_node.agents import Agent, make_agent
-from agent_node.decoding import decode
+from agent_node.decoding import FeedbackGate, decode
 from pong_game_node.game import Action, Episode, Phase, PongGame, SessionLength
 from rig.seeding import session_streams
 from stim_encoder.encoding import SafetyEnvelope, StimEncoder, miss_wait_s
@@ -57,14 +57,16 @@ def build_cores(cfg: SessionConfig):
     return game, encoder, agent
 
 
-def agent_answer(agent: Agent, frames, phase: Phase) -> Action:
-    """What the agent node does with one tick's frames: learn from feedback, answer the last sensory frame."""
+def agent_answer(agent: Agent, gate: FeedbackGate, frames) -> Action:
+    """What the agent node does with one tick's frames: learn from feedback, answer the sensory / empty frame.
+    (Only RALLY ticks carry a sensory or empty frame, so only they are answered.)"""
     action = Action.STAY
     for frame in frames:
         decoded = decode(frame)
-        if decoded.outcome is not None:
-            agent.learn(decoded.outcome)
-        elif phase == Phase.RALLY:
+        outcome = gate.outcome(decoded)
+        if outcome is not None:
+            agent.learn(outcome)
+        elif decoded.outcome is None:
             action = agent.act(decoded.observation)
     return action
 
@@ -74,9 +76,10 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
     length = cfg.length
     per_episode: List[Dict[str, float]] = []
     last_diag: Dict[str, float] = {}
+    gate = FeedbackGate()
     state = game.state
     while True:
-        action = agent_answer(agent, encoder.encode(state), state.phase)
+        action = agent_answer(agent, gate, encoder.encode(state))
         if state.phase == Phase.RALLY:
             last_diag = agent.diagnostics()
         if length.over(game):
