@@ -93,6 +93,8 @@ class PongGameNode(Node):
             counted_warning(self, self.stats, "malformed", f"ignored paddle command: {exc}")
             return
         state = self.game.state
+        if self.finished.done():
+            return
         if not self._started or tick != state.tick or state.phase != Phase.RALLY or self._pending is not None:
             self.stats["stale"] += 1  # an answer to a tick already played (late) or never asked for
             return
@@ -116,12 +118,15 @@ class PongGameNode(Node):
             _, action, latency = self._pending
             self.latencies_ms.append(latency)
         self._pending = None
+        n_before = len(self.game.episodes)
         self.game.step(action)
         self.publish_state(latency)
         while (self.params["mode"] == "lockstep" and not self.finished.done()
                and self.game.state.phase == Phase.WAIT):
             self.game.step(Action.STAY)
             self.publish_state()
+        if len(self.game.episodes) > n_before:
+            print(f"PROGRESS episodes={len(self.game.episodes)} tick={self.game.state.tick}", flush=True)
 
     def publish_state(self, latency_ms: float = float("nan")) -> None:
         state = self.game.state
@@ -142,8 +147,6 @@ class PongGameNode(Node):
                        latency_p99_ms=lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan"),
                        **self.stats)
         self.event_pub.publish(c.event_to_msg("end", self.clock_, state.tick, summary))
-        if self.params["episodes_csv"]:
-            write_episodes_csv(self.params["episodes_csv"], self.game.episodes)
         self.get_logger().info(f"session over: {len(self.game.episodes)} rallies, {state.total_hits} hits, "
                                f"{state.tick} ticks, {self.stats}")
         if self.tick_timer is not None:
@@ -151,6 +154,9 @@ class PongGameNode(Node):
         self.finished.set_result(True)
 
     def close(self) -> None:
+        """On completion and on Ctrl-C alike: the table of the rallies completed so far, then a clean exit."""
+        if self.params["episodes_csv"]:
+            write_episodes_csv(self.params["episodes_csv"], self.game.episodes)
         for pub in (self.state_pub, self.event_pub, self.clock_pub):
             pub.wait_for_all_acked(Duration(seconds=1.0))  # let the last samples reach the recorder
 

@@ -1,0 +1,203 @@
+"""`rig`: run closed-loop DishBrain sessions through the ROS 2 graph, analyse their MCAP logs, inspect the rig.
+
+    rig run [--episodes N | --minutes M] [--seed S] [--agent NAME] [--condition C] [--out DIR] [--realtime]
+    rig analyze session.mcap [--timing paper] [--aggregation per-minute-mean] [--plot out.png]
+    rig info
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    return v
+
+
+def _key_value(text: str):
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE")
+    from agent_node.node import parse_agent_params
+
+    return parse_agent_params(text)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from agent_node.agents import AGENTS
+    from stim_encoder.encoding import CONDITIONS
+
+    parser = argparse.ArgumentParser(prog="rig", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,analyze,info}")
+
+    run = sub.add_parser("run", help="play one session through the ROS 2 graph (or in-process)",
+                         description="Start the game, encoder, agent and recorder as separate ROS 2 processes on "
+                                     "loopback-only DDS with a fresh ROS_DOMAIN_ID, play one session, and write "
+                                     "session.mcap, episodes.csv, metrics.json and rally_length.png.")
+    length = run.add_mutually_exclusive_group()
+    length.add_argument("--episodes", type=_positive_int, default=None,
+                        help="rallies to play (the paper's protocol; default 70)")
+    length.add_argument("--minutes", type=_positive_float, default=None,
+                        help="simulated minutes to play instead (the rig's protocol, e.g. 20)")
+    run.add_argument("--seed", type=_non_negative_int, default=0, help="session seed; every random stream derives "
+                                                                      "from it (default 0)")
+    run.add_argument("--agent", default="random", choices=sorted(AGENTS), help="who plays (default random)")
+    run.add_argument("--horizon", type=_positive_int, help="planning horizon T for --agent dp")
+    run.add_argument("--memory", type=_positive_int, help="memory horizon T for --agent cfl")
+    run.add_argument("--agent-param", type=_key_value, action="append", default=[], metavar="KEY=VALUE",
+                     help="any other agent parameter (repeatable)")
+    run.add_argument("--condition", default="stimulus", choices=CONDITIONS,
+                     help="the study's condition (default stimulus)")
+    run.add_argument("--out", type=Path, default=None, help="session folder (default runs/<time>-<agent>-s<seed>)")
+    run.add_argument("--realtime", action="store_true",
+                     help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
+                          "late commands count as stay")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the same cores in this process without ROS (fast; no MCAP)")
+    run.add_argument("--domain-id", type=_non_negative_int, default=None,
+                     help="ROS_DOMAIN_ID to use (default: a free one, locked for the run)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    an = sub.add_parser("analyze", help="rebuild the episode table and metrics from a session's MCAP",
+                        description="Read session.mcap alone (finished or cut off), rebuild the per-rally "
+                                    "episode table and report the game metrics of minutes 0-5 and 5-20.")
+    an.add_argument("mcap", type=Path, help="a session.mcap written by `rig run`")
+    an.add_argument("--timing", default="simulated", choices=("simulated", "paper"),
+                    help="place rallies by simulated start time (default) or by the paper's 70-episode "
+                         "time-stamping onto 20 minutes")
+    an.add_argument("--aggregation", default="per-rally", choices=("per-rally", "per-minute-mean"),
+                    help="per-rally means (default) or the paper's mean of per-minute means")
+    an.add_argument("--plot", type=Path, default=None, help="PNG of rally length over time (default beside the log)")
+    an.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+    sub.add_parser("info", help="versions, topics, agents, conditions and the DDS settings")
+    return parser
+
+
+def cmd_run(args) -> int:
+    from rig.loop import SessionConfig
+    from rig.session import run_graph_session, run_inprocess_session, summary_text
+
+    params = {}
+    for kv in args.agent_param:
+        params.update(kv)
+    if args.horizon is not None:
+        if args.agent != "dp":
+            raise SystemExit("rig run: error: --horizon is for --agent dp")
+        params["horizon"] = args.horizon
+    if args.memory is not None:
+        if args.agent != "cfl":
+            raise SystemExit("rig run: error: --memory is for --agent cfl")
+        params["memory"] = args.memory
+    episodes = args.episodes if args.episodes or args.minutes else 70
+    cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
+                        episodes=episodes, minutes=args.minutes)
+    try:
+        from agent_node.agents import make_agent
+
+        make_agent(cfg.agent, **cfg.agent_params)
+    except ValueError as exc:
+        raise SystemExit(f"rig run: error: {exc}")
+    out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"
+    if args.in_process:
+        if args.realtime:
+            raise SystemExit("rig run: error: --realtime needs the graph; drop --in-process")
+        report = run_inprocess_session(cfg, out)
+    else:
+        report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
+                                   progress=False if args.no_progress else None, domain_id=args.domain_id)
+    print(summary_text(report, out))
+    return 0 if report["complete"] else 2
+
+
+def cmd_analyze(args) -> int:
+    from recorder.analysis import format_metrics, read_session_log
+    from recorder.plots import plot_rally_lengths
+
+    if not args.mcap.is_file():
+        raise SystemExit(f"rig analyze: error: {args.mcap} is not a file")
+    try:
+        log = read_session_log(str(args.mcap))
+    except Exception as exc:
+        raise SystemExit(f"rig analyze: error: cannot read {args.mcap} as a rig MCAP log: {exc}")
+    metrics = log.metrics(args.timing, args.aggregation)
+    plot = args.plot or args.mcap.with_name("rally_length_from_log.png")
+    if log.episodes:
+        plot_rally_lengths(log.episodes, str(plot), timing=args.timing,
+                           title=f"{args.mcap.name} ({args.timing} timing)")
+    if args.json:
+        print(json.dumps({"metrics": metrics, "message_counts": log.counts, "complete_file": log.complete_file,
+                          "game_end_statistics": log.end_stats}, indent=2, default=str))
+        return 0
+    print(f"{args.mcap}: {'finished' if log.complete_file else 'CUT OFF (read up to its last chunk)'} file, "
+          f"{sum(log.counts.values())} messages")
+    print(f"rallies: {metrics['episodes']}  hits: {metrics['total_hits']}  timing: {args.timing}  "
+          f"aggregation: {args.aggregation}" + (" (the paper's; not per rally)"
+                                                if args.aggregation == "per-minute-mean" else ""))
+    print(format_metrics(metrics))
+    if log.episodes:
+        print(f"plot: {plot}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from importlib import metadata
+
+    from agent_node.agents import AGENTS
+    from rig import contract as c
+    from rig.dds import PROFILE
+    from stim_encoder.encoding import CONDITIONS
+
+    for dist in ("dishbrain-rig", "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "numpy", "mcap",
+                 "mcap-ros2-support"):
+        try:
+            print(f"{dist:<30}{metadata.version(dist)}")
+        except metadata.PackageNotFoundError:
+            print(f"{dist:<30}not installed")
+    print("\ntopics:")
+    for topic, (type_name, _) in c.TOPIC_TYPES.items():
+        print(f"  {topic:<20}{type_name}")
+    print(f"\nagents: {', '.join(sorted(AGENTS))}\nconditions: {', '.join(CONDITIONS)}")
+    print(f"DDS: rmw_fastrtps_cpp, loopback profile {PROFILE}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, "
+          f"a free ROS_DOMAIN_ID per run")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    return {"run": cmd_run, "analyze": cmd_analyze, "info": cmd_info}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

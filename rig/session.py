@@ -1,0 +1,111 @@
+"""A session end to end: the graph (or the in-process loop), then the outputs users read.
+
+Outputs in the session folder:
+    session.mcap        every message of the graph (graph runs only)
+    episodes.csv        one row per rally, rebuilt from the MCAP (or from the loop in-process)
+    game_episodes.csv   the game node's own table (graph runs), which episodes.csv must equal
+    metrics.json        configuration, status, metrics (both timings), message counts, game statistics
+    rally_length.png    rally length over the session
+    logs/               one log per node
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Optional
+
+from pong_game_node.node import write_episodes_csv
+from recorder.analysis import format_metrics, read_session_log
+from recorder.episodes import read_episodes_csv
+from recorder.metrics import session_metrics
+from recorder.plots import plot_rally_lengths
+from rig.loop import SessionConfig, run_session
+from rig.orchestrator import run_graph
+
+
+def episode_keys(episodes):
+    return [(e.episode, e.start_tick, e.end_tick, e.hits) for e in episodes]
+
+
+def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", progress: Optional[bool] = None,
+                      domain_id: Optional[int] = None, **kw) -> dict:
+    result = run_graph(cfg, out_dir, mode=mode, domain_id=domain_id, progress=progress, **kw)
+    report = {"config": cfg.to_dict(), "mode": mode, "via": "graph", "complete": result.complete,
+              "status": result.reason, "exit_codes": result.exit_codes, "wall_s": round(result.wall_s, 3),
+              "ros_domain_id": result.domain_id}
+    mcap_path = out_dir / "session.mcap"
+    if not mcap_path.exists():
+        report["complete"] = False
+        report["status"] += "; no session.mcap was written"
+        _write_json(out_dir / "metrics.json", report)
+        return report
+    log = read_session_log(str(mcap_path))
+    episodes = log.episodes
+    write_episodes_csv(str(out_dir / "episodes.csv"), episodes)
+    game_csv = out_dir / "game_episodes.csv"
+    game_episodes = read_episodes_csv(str(game_csv)) if game_csv.exists() else None
+    report.update({
+        "mcap_complete_file": log.complete_file,
+        "message_counts": log.counts,
+        "game_end_statistics": log.end_stats,
+        "log_matches_game_counters": (episode_keys(game_episodes) == episode_keys(episodes)
+                                      if game_episodes is not None else None),
+        "metrics": session_metrics(episodes),
+        "metrics_paper_timing": session_metrics(episodes, timing="paper"),
+    })
+    if log.end_stats is None:
+        report["complete"] = False
+    ticks = (log.end_stats or {}).get("ticks")
+    if ticks:
+        report["ticks_per_s_wall"] = round(ticks / result.wall_s, 1)
+    if episodes:
+        plot_rally_lengths(episodes, str(out_dir / "rally_length.png"),
+                           title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (graph, {mode})")
+    _write_json(out_dir / "metrics.json", report)
+    return report
+
+
+def run_inprocess_session(cfg: SessionConfig, out_dir: Path) -> dict:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    result = run_session(cfg)
+    wall = time.monotonic() - t0
+    write_episodes_csv(str(out_dir / "episodes.csv"), result.episodes)
+    report = {"config": cfg.to_dict(), "mode": "lockstep", "via": "in-process", "complete": True,
+              "status": "completed", "wall_s": round(wall, 3), "ticks_per_s_wall": round(result.ticks / wall, 1),
+              "refused_frames": result.refused_frames, "metrics": session_metrics(result.episodes),
+              "metrics_paper_timing": session_metrics(result.episodes, timing="paper")}
+    if result.episodes:
+        plot_rally_lengths(result.episodes, str(out_dir / "rally_length.png"),
+                           title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (in-process)")
+    _write_json(out_dir / "metrics.json", report)
+    return report
+
+
+def summary_text(report: dict, out_dir: Path) -> str:
+    cfg = report["config"]
+    lines = [f"session: agent={cfg['agent']} {cfg['agent_params'] or ''} seed={cfg['seed']} "
+             f"condition={cfg['condition']} via={report['via']} mode={report['mode']}",
+             f"status:  {'COMPLETE' if report['complete'] else 'INCOMPLETE'} - {report['status']}"]
+    m = report.get("metrics")
+    if m:
+        lines.append(f"rallies: {m['episodes']}  hits: {m['total_hits']}  simulated: {m['session_minutes']:.1f} min"
+                     f"  wall: {report['wall_s']:.1f} s" + (f"  ({report['ticks_per_s_wall']:.0f} ticks/s)"
+                                                        if "ticks_per_s_wall" in report else ""))
+        lines.append(format_metrics(m))
+    if report.get("log_matches_game_counters") is not None:
+        lines.append(f"MCAP episode table equals the game's own counters: {report['log_matches_game_counters']}")
+    stats = report.get("game_end_statistics") or {}
+    if stats:
+        keys = ("timeouts", "late", "stale", "malformed", "latency_median_ms", "latency_p99_ms")
+        lines.append("game: " + ", ".join(f"{k}={stats[k]:g}" for k in keys if k in stats))
+    if report.get("message_counts"):
+        lines.append("messages: " + ", ".join(f"{t}={n}" for t, n in report["message_counts"].items()))
+    lines.append(f"outputs: {out_dir}/ (" + ", ".join(
+        p.name for p in sorted(out_dir.iterdir()) if p.is_file()) + ")")
+    return "\n".join(lines)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(data, indent=2, default=str, allow_nan=True) + "\n")
