@@ -6,14 +6,13 @@ of a RALLY tick is answered with one command whose stamp echoes the frame's. The
 """
 from __future__ import annotations
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 
 from agent_node.agents import make_agent
 from agent_node.decoding import DecodeError, FeedbackGate, decode
 from rig import contract as c
-from rig.runtime import counted_warning, spin_node
+from rig.runtime import counted_warning, drain, spin_node
 from rig.seeding import session_streams
 
 
@@ -63,8 +62,7 @@ class AgentNode(Node):
         self.diag_pub.publish(c.diagnostics_to_msg(self.agent.diagnostics(), msg.header.stamp))
 
     def close(self) -> None:
-        for pub in (self.cmd_pub, self.diag_pub):
-            pub.wait_for_all_acked(Duration(seconds=1.0))
+        drain((self.cmd_pub, self.diag_pub))
         self.get_logger().info(f"agent done; bad input {self.bad_input}")
 
 

@@ -11,13 +11,12 @@ from __future__ import annotations
 import csv
 import time
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 
 from pong_game_node.game import Action, Phase, PongGame, SessionLength
 from rig import contract as c
-from rig.runtime import counted_warning, spin_node
+from rig.runtime import counted_warning, drain, spin_node
 from rig.seeding import session_streams
 from stim_encoder.encoding import miss_wait_s
 
@@ -157,8 +156,7 @@ class PongGameNode(Node):
         """On completion and on Ctrl-C alike: the table of the rallies completed so far, then a clean exit."""
         if self.params["episodes_csv"]:
             write_episodes_csv(self.params["episodes_csv"], self.game.episodes)
-        for pub in (self.state_pub, self.event_pub, self.clock_pub):
-            pub.wait_for_all_acked(Duration(seconds=1.0))  # let the last samples reach the recorder
+        drain((self.state_pub, self.event_pub, self.clock_pub))
 
 
 def main(args=None) -> int:

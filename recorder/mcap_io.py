@@ -140,7 +140,7 @@ def _read_truncated(path: str, topics, factory) -> Iterator[RecordedMessage]:
 
     with open(path, "rb") as f:
         reader = NonSeekingReader(f, decoder_factories=factory, record_size_limit=None)
-        it = reader.iter_decoded_messages(topics=topics)
+        it = reader.iter_decoded_messages(topics=topics, log_time_order=False)  # yield as read, stop at the cut
         while True:
             try:
                 schema, channel, message, decoded = next(it)

@@ -4,6 +4,8 @@
   One UDPv4 transport whitelisted to 127.0.0.1, builtin transports (shared memory, default UDP) off,
   no multicast locators: discovery goes by unicast to initial peers on 127.0.0.1, trying up to 32
   participant ports per domain. Nothing is sent on any other interface.
+  Socket buffers of 4 MiB (the kernel caps them at net.core.rmem_max / wmem_max) absorb the bursts of the
+  post-miss wait, when the game does not wait for the agent.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -12,6 +14,8 @@
         <transport_id>rig_udp_loopback</transport_id>
         <type>UDPv4</type>
         <maxInitialPeersRange>32</maxInitialPeersRange>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>
@@ -36,5 +40,20 @@
         </builtin>
       </rtps>
     </participant>
+    <!-- A sample lost on a full socket buffer is repaired on the next heartbeat: make that 20 ms, not the
+         default 3 s, so a lockstep tick is never held up for seconds. -->
+    <data_writer profile_name="rig_default_writer" is_default_profile="true">
+      <times>
+        <initialHeartbeatDelay><sec>0</sec><nanosec>5000000</nanosec></initialHeartbeatDelay>
+        <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>
+        <nackResponseDelay><sec>0</sec><nanosec>1000000</nanosec></nackResponseDelay>
+      </times>
+    </data_writer>
+    <data_reader profile_name="rig_default_reader" is_default_profile="true">
+      <times>
+        <initialAcknackDelay><sec>0</sec><nanosec>5000000</nanosec></initialAcknackDelay>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>1000000</nanosec></heartbeatResponseDelay>
+      </times>
+    </data_reader>
   </profiles>
 </dds>

@@ -107,8 +107,11 @@ class _Child:
 
 def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_id: Optional[int] = None,
               progress: Optional[bool] = None, lockstep_timeout_s: float = 2.0, startup_timeout_s: float = 30.0,
-              dds_profile: Path = PROFILE, on_started=None) -> GraphResult:
-    """Play one session through the graph and return how it ended. Outputs land in out_dir."""
+              dds_profile: Path = PROFILE, on_started=None, on_progress=None) -> GraphResult:
+    """Play one session through the graph and return how it ended. Outputs land in out_dir.
+
+    on_started(pids by node name) is called once all processes are started; on_progress(rallies done) after
+    each completed rally (from the game's output thread)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "logs").mkdir(exist_ok=True)
     params = node_parameters(cfg, out_dir, mode, lockstep_timeout_s)
@@ -118,15 +121,19 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
         total = cfg.episodes if cfg.episodes else cfg.minutes * 60 / cfg.tick_s
         bar = ProgressBar(total, label=f"{cfg.agent} seed {cfg.seed}",
                           unit="rallies" if cfg.episodes else "ticks", enabled=progress)
-        state = {"episodes": 0, "started": False}
+        state = {"episodes": 0, "started": False, "over": False}
 
         def on_game_line(line: str) -> None:
             if line.startswith("PROGRESS"):
                 kv = dict(item.split("=") for item in line.split()[1:])
                 state["episodes"] = int(kv["episodes"])
                 bar.update(int(kv["episodes"]) if cfg.episodes else int(kv["tick"]))
+                if on_progress:
+                    on_progress(int(kv["episodes"]))
             elif "session starts" in line:
                 state["started"] = True
+            elif "session over" in line:
+                state["over"] = True
 
         children: Dict[str, _Child] = {}
         reason, complete = "", False
@@ -139,8 +146,9 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
                 on_started({n: ch.proc.pid for n, ch in children.items()})
             game = children["pong_game"]
             while True:
-                dead = [n for n, ch in children.items() if ch.proc.poll() is not None and n != "pong_game"
-                        and not (n == "recorder" and game.proc.poll() == 0)]
+                # after the game's 'end' the recorder closes its file and exits by design: not a death
+                dead = [n for n, ch in children.items() if n != "pong_game" and ch.proc.poll() is not None
+                        and not (n == "recorder" and state["over"] and ch.proc.returncode == 0)]
                 if game.proc.poll() is not None:
                     if game.proc.returncode == 0:
                         complete, reason = True, "completed"

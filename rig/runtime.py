@@ -39,3 +39,14 @@ def counted_warning(node, counter: dict, key: str, text: str, every: int = 100) 
     n = counter[key]
     if n == 1 or n % every == 0:
         node.get_logger().warning(f"{text} ({key}: {n} so far)")
+
+
+def drain(publishers, timeout_s: float = 1.0) -> None:
+    """Give the last samples time to be acknowledged (a no-op once Ctrl-C has shut the context down)."""
+    from rclpy.duration import Duration
+
+    for pub in publishers:
+        try:
+            pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        except Exception:  # context already invalid after SIGINT: nothing more can be delivered anyway
+            return

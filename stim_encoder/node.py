@@ -5,12 +5,11 @@ refused (counted, logged) and replaced by an empty frame, so the closed loop nev
 """
 from __future__ import annotations
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 
 from rig import contract as c
-from rig.runtime import counted_warning, spin_node
+from rig.runtime import counted_warning, drain, spin_node
 from rig.seeding import session_streams
 from stim_encoder.encoding import SafetyEnvelope, StimEncoder
 
@@ -47,7 +46,7 @@ class StimEncoderNode(Node):
             counted_warning(self, self.bad_input, "refused_frames", self.encoder.last_refusal, every=1000)
 
     def close(self) -> None:
-        self.frame_pub.wait_for_all_acked(Duration(seconds=1.0))
+        drain((self.frame_pub,))
         self.get_logger().info(f"encoder done: refused {self.encoder.refused} frames; bad input {self.bad_input}")
 
 

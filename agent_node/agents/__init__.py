@@ -3,11 +3,17 @@ from __future__ import annotations
 
 from typing import Callable, Dict
 
+from agent_node.agents.aif import AifAgent
 from agent_node.agents.base import Agent
+from agent_node.agents.cfl import CflAgent
+from agent_node.agents.dpefe import DpAgent
 from agent_node.agents.random_agent import RandomAgent
 
 AGENTS: Dict[str, Callable[..., Agent]] = {
     "random": RandomAgent,
+    "aif": AifAgent,
+    "dp": DpAgent,
+    "cfl": CflAgent,
 }
 
 

@@ -1,0 +1,371 @@
+"""The experiment-informed generative model of the paper, and the maths the agents share.
+
+Pure functions over numpy arrays, named after the quantity they compute (pymdp style), plus three small
+stateful containers for the learned parameters (`FactorisedB`, `Preferences`) that keep their derived
+quantities up to date incrementally, so an agent's per-step cost stays at a few tens of microseconds.
+
+The model (paper, Methods "Experiment informed generative model"; docs/agents.md):
+
+    states = observations (A = identity, fully observed): ball-x 38 x ball-y 8 x paddle-y 8 = 2432 joint
+             states, joint index s = (ball_x * 8 + ball_y) * 8 + paddle_y  (agent_node.decoding.Observation)
+    actions  0 = UP (+10 px thrust, towards +y), 1 = DOWN (-10), 2 = STAY  (pong_game_node.game.Action)
+    B        learned transition dynamics, Dirichlet counts (FactorisedB)
+    C        learned prior preferences (Preferences), per modality (default) or joint
+    D, E     state and action priors: uniform
+
+Conventions: a transition matrix B[u] is column-stochastic, B[u][s_next, s] = P(s_next | s, u); logs are
+natural; 0 log 0 = 0.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence, Tuple
+
+import numpy as np
+
+N_BALL_X = 38
+N_BALL_Y = 8
+N_PADDLE_Y = 8
+N_BALL = N_BALL_X * N_BALL_Y  # 304 ball states (ball-x major)
+N_STATES = N_BALL * N_PADDLE_Y  # 2432
+N_ACTIONS = 3  # UP, DOWN, STAY
+MODALITIES = ("ball_x", "ball_y", "paddle_y")
+MODALITY_SIZES = (N_BALL_X, N_BALL_Y, N_PADDLE_Y)
+
+EPS = 1e-16  # guards log(0) where a distribution has exact zeros; never changes a non-zero probability
+
+
+# ---------------------------------------------------------------------------------------------- basics
+def softmax(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """sigma(x) along `axis`, numerically stable."""
+    x = np.asarray(x, dtype=float)
+    z = x - np.max(x, axis=axis, keepdims=True)
+    e = np.exp(z)
+    return e / np.sum(e, axis=axis, keepdims=True)
+
+
+def entropy(p: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Shannon entropy H(p) = -sum p ln p of the distribution(s) along `axis` (0 ln 0 = 0)."""
+    p = np.asarray(p, dtype=float)
+    return -np.sum(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0), axis=axis)
+
+
+def kl_divergence(p: np.ndarray, q: np.ndarray, axis: int = -1) -> np.ndarray:
+    """D_KL[p || q] = sum p ln(p / q) along `axis` (terms with p = 0 contribute 0)."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    safe_p = np.where(p > 0, p, 1.0)
+    return np.sum(np.where(p > 0, p * (np.log(safe_p) - np.log(np.maximum(q, EPS))), 0.0), axis=axis)
+
+
+def total_entropy(distributions: np.ndarray, axis: int = 0) -> float:
+    """TE(Z) = sum over the distributions X of Z of H(X) (paper eq. "nme"). `axis` is the outcome axis: for a
+    column-stochastic B (n_next, n_states) use axis=0; every other axis indexes distributions."""
+    return float(np.sum(entropy(distributions, axis=axis)))
+
+
+def nte(series: Sequence[float]) -> np.ndarray:
+    """Normalised total entropy: the TE series scaled by its maximum (sklearn normalize(norm='max') on a
+    non-negative vector). NaNs are ignored when taking the maximum and stay NaN."""
+    v = np.asarray(series, dtype=float)
+    finite = v[np.isfinite(v)]
+    if finite.size == 0:
+        return v.copy()
+    m = np.max(np.abs(finite))
+    return v / m if m > 0 else v.copy()
+
+
+def sample_categorical(p: np.ndarray, rng: np.random.Generator) -> int:
+    """One draw from Cat(p) using a single uniform from `rng` (inverse CDF: reproducible, cheap)."""
+    r = rng.random()
+    c = 0.0
+    for i in range(len(p) - 1):
+        c += p[i]
+        if r < c:
+            return i
+    return len(p) - 1
+
+
+# ------------------------------------------------------------------------------ expected free energy
+def predicted_outcomes(A: np.ndarray, qs_next: np.ndarray) -> np.ndarray:
+    """Q(o | u) = A . Q(s' | u)  (A: (n_obs, n_states) column-stochastic; qs_next: (..., n_states))."""
+    return qs_next @ A.T
+
+
+def risk(qo: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Risk = D_KL[Q(o | u) || C] per row of qo."""
+    return kl_divergence(qo, C, axis=-1)
+
+
+def expected_ambiguity(A: np.ndarray, qs_next: np.ndarray) -> np.ndarray:
+    """E_{Q(s'|u)} H[P(o | s')] per row of qs_next. Identically 0 for A = identity (our model)."""
+    return qs_next @ entropy(A, axis=0)
+
+
+def expected_free_energy(qs_next: np.ndarray, A_list: Sequence[np.ndarray], C_list: Sequence[np.ndarray]
+                         ) -> np.ndarray:
+    """One-step EFE of each action (paper eq. EFE_CAI with T = 1), SUMMED over all modalities m:
+
+        G(u) = sum_m  D_KL[A_m Q(s'|u) || C_m]  +  E_{Q(s'|u)} H[A_m]
+
+    qs_next: (n_actions, n_states) predicted next-state distributions; A_list[m]: (n_obs_m, n_states);
+    C_list[m]: (n_obs_m,) preference distribution. Returns (n_actions,)."""
+    G = np.zeros(qs_next.shape[0])
+    for A, C in zip(A_list, C_list):
+        G = G + risk(predicted_outcomes(A, qs_next), C) + expected_ambiguity(A, qs_next)
+    return G
+
+
+def action_distribution(G: np.ndarray, precision: float = 1.0, log_E: np.ndarray | float = 0.0,
+                        axis: int = 0) -> np.ndarray:
+    """Q(u) = sigma(ln E - precision * G) along `axis` (paper eq. actdist with the footnote's precision)."""
+    return softmax(log_E - precision * np.asarray(G, dtype=float), axis=axis)
+
+
+# ---------------------------------------------------------------------------------------------- DPEFE
+def risk_per_state_action(B: np.ndarray, log_C: np.ndarray) -> np.ndarray:
+    """K[u, s] = D_KL[B[u][:, s] || C] for a dense (n_actions, n_next, n_states) B and log C (n_next,)
+    (A = identity). Used by the small hand-worked tests and as the reference for the factorised version."""
+    Bp = np.maximum(B, 0.0)
+    logB = np.log(np.where(Bp > 0, Bp, 1.0))
+    return np.sum(Bp * (logB - log_C[None, :, None]), axis=1)
+
+
+def dpefe_plan(K: np.ndarray, expect_next: "callable", horizon: int, plan_precision: float = 1.0
+               ) -> Tuple[np.ndarray, np.ndarray]:
+    """The DPEFE backward recursion (paper eqs. efeeqnpomdp, actdist, eq.rec.pl, eq_q-split).
+
+    K[u, s]: EFE of taking u in s for the NEXT outcome only, D_KL[Q(o'|u, s) || C] (+ ambiguity, 0 here);
+    expect_next(v) -> (n_actions, n_states): E_{Q(s'|s,u)}[v(s')] = B_u^T v for every (u, s).
+
+        G_{T-1}(u|s) = K(u, s)
+        Q_t(u|s)     = sigma(-plan_precision * G_t(u|s))
+        G_t(u|s)     = K(u, s) + E_{Q(s'|s,u)} [ sum_u' Q_{t+1}(u'|s') G_{t+1}(u'|s') ]
+
+    `horizon` T >= 1 is the number of look-ahead steps (T = 1: one-step planning, G = K). The future term is
+    taken once over the JOINT next state (no per-modality over-counting). Returns (G_0, Q_0), each
+    (n_actions, n_states): the EFE and the action distribution for the current step."""
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    G = K
+    Q = action_distribution(G, plan_precision, axis=0)
+    for _ in range(horizon - 1):
+        v = np.sum(Q * G, axis=0)  # expected EFE of the next action, per next state
+        G = K + expect_next(v)
+        Q = action_distribution(G, plan_precision, axis=0)
+    return G, Q
+
+
+# ------------------------------------------------------------------------------------ the model's B
+class FactorisedB:
+    """B as Dirichlet counts, factorised as the engine is: ball (ball-x, ball-y) dynamics do not depend on
+    the action; the paddle's next bin depends on the action and its own bin:
+
+        P(s' | s, u) = P(ball' | ball) * P(paddle' | paddle, u)
+
+    Every observed joint transition (s, u) -> s' adds one count to ball[ball, ball'] and to
+    paddle[u, paddle, paddle'] (counts are stored transposed, previous state first, for contiguous rows).
+    Prior: each predictive distribution starts as a symmetric Dirichlet of TOTAL concentration `prior`
+    (spread uniformly over its outcomes), so a column's prediction is (counts + prior / K) / (n + prior).
+    The marginal counts over ball-x and ball-y are kept too, so the predicted ball-x / ball-y marginals
+    (what the per-modality risk needs) are exact marginals of the joint prediction and cost O(38) / O(8).
+    """
+
+    def __init__(self, prior: float = 1.0) -> None:
+        if not prior > 0:
+            raise ValueError(f"B prior concentration must be > 0, got {prior}")
+        self.prior = float(prior)
+        self.ball = np.zeros((N_BALL, N_BALL))  # [ball, ball']
+        self.ball_x = np.zeros((N_BALL, N_BALL_X))  # [ball, ball_x']
+        self.ball_y = np.zeros((N_BALL, N_BALL_Y))  # [ball, ball_y']
+        self.ball_n = np.zeros(N_BALL)
+        self.paddle = np.zeros((N_ACTIONS, N_PADDLE_Y, N_PADDLE_Y))  # [u, paddle, paddle']
+        self.paddle_n = np.zeros((N_ACTIONS, N_PADDLE_Y))
+        self.version = 0  # bumps on every update: planners re-plan when it changed
+        # entropies of every predictive distribution, for TE(B) without recomputation
+        self._h_ball = np.full(N_BALL, math.log(N_BALL))
+        self._h_paddle = np.full((N_ACTIONS, N_PADDLE_Y), math.log(N_PADDLE_Y))
+
+    # -- learning
+    def update(self, s: int, u: int, s_next: int) -> None:
+        b, p = divmod(s, N_PADDLE_Y)
+        b2, p2 = divmod(s_next, N_PADDLE_Y)
+        self.ball[b, b2] += 1.0
+        self.ball_x[b, b2 // N_BALL_Y] += 1.0
+        self.ball_y[b, b2 % N_BALL_Y] += 1.0
+        self.ball_n[b] += 1.0
+        self.paddle[u, p, p2] += 1.0
+        self.paddle_n[u, p] += 1.0
+        self._h_ball[b] = _dirichlet_mean_entropy(self.ball[b], self.ball_n[b], self.prior)
+        self._h_paddle[u, p] = _dirichlet_mean_entropy(self.paddle[u, p], self.paddle_n[u, p], self.prior)
+        self.version += 1
+
+    # -- predictions (Dirichlet means)
+    def ball_prediction(self, b: int) -> np.ndarray:
+        """P(ball' | ball = b), (304,)."""
+        return (self.ball[b] + self.prior / N_BALL) / (self.ball_n[b] + self.prior)
+
+    def ball_x_prediction(self, b: int) -> np.ndarray:
+        return (self.ball_x[b] + self.prior / N_BALL_X) / (self.ball_n[b] + self.prior)
+
+    def ball_y_prediction(self, b: int) -> np.ndarray:
+        return (self.ball_y[b] + self.prior / N_BALL_Y) / (self.ball_n[b] + self.prior)
+
+    def paddle_prediction(self, p: int) -> np.ndarray:
+        """P(paddle' | paddle = p, u) for every u, (3, 8)."""
+        return (self.paddle[:, p, :] + self.prior / N_PADDLE_Y) / (self.paddle_n[:, p, None] + self.prior)
+
+    def ball_matrix(self) -> np.ndarray:
+        """All ball predictions, rows = previous ball state: (304, 304), row b = P(ball' | b)."""
+        return (self.ball + self.prior / N_BALL) / (self.ball_n[:, None] + self.prior)
+
+    def paddle_matrix(self) -> np.ndarray:
+        """(3, 8, 8), [u, p, p'] = P(p' | p, u)."""
+        return (self.paddle + self.prior / N_PADDLE_Y) / (self.paddle_n[:, :, None] + self.prior)
+
+    def next_state_distribution(self, s: int) -> np.ndarray:
+        """Q(s' | s, u) for every u as a dense (3, 2432) array (tests / reference; agents use the factors)."""
+        b, p = divmod(s, N_PADDLE_Y)
+        return (self.ball_prediction(b)[None, :, None] * self.paddle_prediction(p)[:, None, :]).reshape(
+            N_ACTIONS, N_STATES)
+
+    def dense(self) -> np.ndarray:
+        """The full (3, 2432, 2432) column-stochastic B (tests only: 142 MB in float64)."""
+        Bb, Bp = self.ball_matrix(), self.paddle_matrix()
+        # B[u, (b', p'), (b, p)] = Bb[b, b'] Bp[u, p, p']
+        full = Bb[None, :, None, :, None] * Bp[:, None, :, None, :]  # [u, b, p, b', p']
+        return full.reshape(N_ACTIONS, N_STATES, N_STATES).transpose(0, 2, 1).copy()
+
+    def expect_next(self, v: np.ndarray) -> np.ndarray:
+        """E_{Q(s'|s,u)}[v(s')] for all (u, s): (3, 2432), without the joint tensor.
+
+        v[(b', p')] reshaped V (304, 8); result[u, (b, p)] = sum_{b', p'} Bb[b, b'] V[b', p'] Bp[u, p, p']."""
+        return self.expect_next_with(self.ball_matrix(), self.paddle_matrix(), v)
+
+    @staticmethod
+    def expect_next_with(Bb: np.ndarray, Bp: np.ndarray, v: np.ndarray) -> np.ndarray:
+        W = Bb @ v.reshape(N_BALL, N_PADDLE_Y)  # (304, 8): [b, p']
+        return np.einsum("bq,upq->ubp", W, Bp).reshape(N_ACTIONS, N_STATES)
+
+    def total_entropy(self) -> float:
+        """TE(B) of the implied joint B: the sum over all 3 x 2432 columns P(s' | s, u) of their entropy.
+        H of a column is H(ball column) + H(paddle column), so TE = 3 * 8 * sum_b H_b + 304 * sum_{u,p} H_up.
+        Uniform (no data): 3 * 2432 * ln 2432."""
+        return float(N_ACTIONS * N_PADDLE_Y * np.sum(self._h_ball) + N_BALL * np.sum(self._h_paddle))
+
+
+def _dirichlet_mean_entropy(counts: np.ndarray, n: float, prior: float) -> float:
+    """Entropy of (counts + prior / K) / (n + prior) without allocating over zero cells twice."""
+    K = counts.shape[0]
+    p = (counts + prior / K) / (n + prior)
+    return float(-np.dot(p, np.log(p)))
+
+
+# ---------------------------------------------------------------------------------- the model's C
+class Preferences:
+    """Learned prior preferences C from game outcomes (paper: C "drives control"; its learning rule is not
+    given in the paper, so this is a documented choice, docs/agents.md):
+
+    C = sigma(c) with log-preferences c (0 = uniform = the default prior). When an outcome arrives, every
+    state observed in the last `window` ticks of the current rally (the one at the last act included, as
+    its action produced the outcome) moves c by `rate`: +rate before a HIT (what precedes hits gains
+    preference), -rate before a MISS (what precedes misses loses it). The authors' code had the sign
+    reversed (PROTOCOL.md defect 4).
+
+    kind='modality' (default, as in the paper): one C per modality (ball-x 38, ball-y 8, paddle-y 8) and
+    each windowed state updates its three bins. kind='joint': one C over the 2432 joint states.
+    """
+
+    def __init__(self, kind: str = "modality", rate: float = 1.0, window: int = 8) -> None:
+        if kind not in ("modality", "joint"):
+            raise ValueError(f"preference kind must be 'modality' or 'joint', got {kind!r}")
+        if not rate >= 0:
+            raise ValueError(f"preference rate must be >= 0, got {rate}")
+        if int(window) != window or window < 1:
+            raise ValueError(f"preference window must be an integer >= 1, got {window}")
+        self.kind = kind
+        self.rate = float(rate)
+        self.window = int(window)
+        if kind == "modality":
+            self.log_pref = [np.zeros(n) for n in MODALITY_SIZES]
+        else:
+            self.log_pref = [np.zeros(N_STATES)]
+        self.version = 0
+        self._refresh()
+
+    def _refresh(self) -> None:
+        self.C = [softmax(c) for c in self.log_pref]
+        self.log_C = [np.log(c) for c in self.C]
+        self._te = float(sum(entropy(c) for c in self.C))
+
+    def update(self, states: Sequence[int], outcome: str) -> None:
+        """Apply the rule to the windowed states (joint indices), most recent last."""
+        if outcome not in ("hit", "miss"):
+            raise ValueError(f"outcome must be 'hit' or 'miss', got {outcome!r}")
+        if not states or self.rate == 0:
+            return
+        sign = self.rate if outcome == "hit" else -self.rate
+        for s in list(states)[-self.window:]:
+            if self.kind == "joint":
+                self.log_pref[0][s] += sign
+            else:
+                b, p = divmod(s, N_PADDLE_Y)
+                bx, by = divmod(b, N_BALL_Y)
+                self.log_pref[0][bx] += sign
+                self.log_pref[1][by] += sign
+                self.log_pref[2][p] += sign
+        self.version += 1
+        self._refresh()
+
+    def total_entropy(self) -> float:
+        """TE(C): sum over the preference distributions (3 modalities, or the one joint C) of H."""
+        return self._te
+
+    def joint_log_C(self) -> np.ndarray:
+        """ln C over the 2432 joint states (per-modality C: the product distribution's log, ln Cx+ln Cy+ln Cp;
+        used only by the joint risk)."""
+        if self.kind == "joint":
+            return self.log_C[0]
+        lx, ly, lp = self.log_C
+        return (lx[:, None, None] + ly[None, :, None] + lp[None, None, :]).reshape(N_STATES)
+
+
+# ------------------------------------------------------------------ risk on the factorised model
+def risk_at_state(B: FactorisedB, prefs: Preferences, s: int) -> np.ndarray:
+    """Risk D_KL[Q(o'|s,u) || C] of each action u from joint state s, (3,), summed over ALL modalities.
+
+    Per-modality C: Q(o_m'|s,u) is the exact marginal of the joint prediction (ball-x and ball-y marginals
+    of the ball factor; paddle-y of the paddle factor), so G(u) = KL_x + KL_y + KL_p(u) (the ball terms are
+    the same for every u because the ball does not depend on the action, but they are part of G).
+    Joint C: D_KL[Qb (x) Qp(u) || C] = -H(Qb) - H(Qp(u)) - Qb^T ln C Qp(u)."""
+    b, p = divmod(s, N_PADDLE_Y)
+    qp = B.paddle_prediction(p)  # (3, 8)
+    if prefs.kind == "modality":
+        lx, ly, lp = prefs.log_C
+        qx, qy = B.ball_x_prediction(b), B.ball_y_prediction(b)
+        kx = float(np.dot(qx, np.log(qx) - lx))
+        ky = float(np.dot(qy, np.log(qy) - ly))
+        kp = np.sum(qp * (np.log(qp) - lp), axis=1)
+        return kx + ky + kp
+    qb = B.ball_prediction(b)
+    cross = (qb @ prefs.log_C[0].reshape(N_BALL, N_PADDLE_Y)) @ qp.T  # (3,)
+    return -B._h_ball[b] - B._h_paddle[:, p] - cross
+
+
+def risk_all_states(B: FactorisedB, prefs: Preferences, Bb: np.ndarray = None, Bp: np.ndarray = None
+                    ) -> np.ndarray:
+    """K[u, s] = D_KL[Q(o'|s,u) || C] for every action and joint state, (3, 2432), vectorised."""
+    Bp = B.paddle_matrix() if Bp is None else Bp
+    hp = -np.sum(Bp * np.log(Bp), axis=2)  # (3, 8) entropy of each paddle column
+    if prefs.kind == "modality":
+        lx, ly, lp = prefs.log_C
+        Qx = (B.ball_x + B.prior / N_BALL_X) / (B.ball_n[:, None] + B.prior)
+        Qy = (B.ball_y + B.prior / N_BALL_Y) / (B.ball_n[:, None] + B.prior)
+        kb = np.sum(Qx * (np.log(Qx) - lx), axis=1) + np.sum(Qy * (np.log(Qy) - ly), axis=1)  # (304,)
+        kp = -hp - Bp @ lp  # (3, 8)
+        return (kb[None, :, None] + kp[:, None, :]).reshape(N_ACTIONS, N_STATES)
+    Bb = B.ball_matrix() if Bb is None else Bb
+    hb = -np.sum(Bb * np.log(Bb), axis=1)  # (304,)
+    W = Bb @ prefs.log_C[0].reshape(N_BALL, N_PADDLE_Y)  # (304, 8) [b, p']
+    cross = np.einsum("bq,upq->ubp", W, Bp)
+    return (-hb[None, :, None] - hp[:, None, :] - cross).reshape(N_ACTIONS, N_STATES)
