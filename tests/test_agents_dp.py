@@ -1,0 +1,137 @@
+"""DP-T (DPEFE): the backward recursion on a chain world, T = 1, and the agent on the rig model."""
+import math
+
+import numpy as np
+import pytest
+
+from agent_node.agents import make_agent
+from agent_node.agents.model import dpefe_plan, risk_per_state_action, softmax
+from agent_node.decoding import Observation
+
+N = 14  # chain states 0..13; actions 0 = right, 1 = left, 2 = stay (deterministic, walls hold)
+
+
+def chain_B():
+    B = np.zeros((3, N, N))
+    for s in range(N):
+        B[0, min(s + 1, N - 1), s] = 1
+        B[1, max(s - 1, 0), s] = 1
+        B[2, s, s] = 1
+    return B
+
+
+def chain_plan(goal, T):
+    B = chain_B()
+    C = np.full(N, 0.1 / (N - 1))
+    C[goal] = 0.9
+    K = risk_per_state_action(B, np.log(C))
+    return dpefe_plan(K, lambda v: np.einsum("uij,i->uj", B, v), T)
+
+
+def rollout(goal, T, start=0, steps=40):
+    """Receding horizon: re-plan from every state, take argmin G (ties: stay). Returns the visit times."""
+    s, visits = start, []
+    for t in range(1, steps + 1):
+        G, _ = chain_plan(goal, T)
+        g = G[:, s]
+        u = 2 if np.ptp(g) < 1e-12 else int(np.argmin(g))
+        s = int(np.argmax(chain_B()[u][:, s]))
+        if s == goal:
+            visits.append(t)
+    return visits
+
+
+@pytest.mark.parametrize("T", [1, 2, 3, 5])
+def test_dp_reaches_a_goal_T_steps_away(T):
+    G, Q = chain_plan(goal=T, T=T)
+    assert int(np.argmin(G[:, 0])) == 0 and Q[0, 0] > Q[1, 0] and Q[0, 0] > Q[2, 0]
+    assert rollout(goal=T, T=T)[0] == T  # arrives after exactly T steps
+
+
+@pytest.mark.parametrize("T", [1, 2, 3, 5])
+def test_dp_does_not_see_a_goal_T_plus_2_steps_away(T):
+    G, Q = chain_plan(goal=T + 2, T=T)
+    assert np.ptp(G[:, 0]) < 1e-12  # every action equally good: the goal is beyond the horizon
+    assert Q[:, 0] == pytest.approx([1 / 3] * 3)
+    assert rollout(goal=T + 2, T=T) == []
+
+
+def test_dp_one_step_values_by_hand():
+    # T = 1: G(u|s) = KL[onehot(next) || C] = -ln C[next]
+    G, Q = chain_plan(goal=1, T=1)
+    other = -math.log(0.1 / (N - 1))
+    assert G[:, 0] == pytest.approx([-math.log(0.9), other, other])
+    assert Q[:, 0] == pytest.approx(softmax(-G[:, 0]))
+
+
+def test_dp_two_step_value_by_hand():
+    # T = 2 from state 0 with the goal at 2. Let a = -ln 0.9 (goal), b = -ln(0.1/13) (elsewhere).
+    # Step-2 values: from state 1, G1 = (a, b, b) -> v(1) = sum softmax(-G1) * G1; from states 0 and 13 the
+    # goal is out of reach: v = b. G0(right | 0) = b + v(1); G0(left | 0) = G0(stay | 0) = b + b.
+    a, b = -math.log(0.9), -math.log(0.1 / (N - 1))
+    g1 = np.array([a, b, b])
+    q1 = np.exp(-g1) / np.exp(-g1).sum()
+    v1 = float(q1 @ g1)
+    G, _ = chain_plan(goal=2, T=2)
+    assert G[:, 0] == pytest.approx([b + v1, 2 * b, 2 * b])
+
+
+def test_dp_agent_on_the_rig_model_horizons_and_replanning():
+    for T in (1, 2, 5):
+        agent = make_agent("dp", horizon=T)
+        agent.reset(np.random.default_rng(0))
+        for bx in range(30, 20, -1):
+            agent.act(Observation(bx, 3, 4))
+        assert agent.plans == 10  # 'change': B learned every tick, so a fresh plan every tick
+        assert agent.G.shape == (3, 2432) and np.all(np.isfinite(agent.G))
+        d = agent.diagnostics()
+        assert d["plan_ms"] > 0 and abs(d["p_up"] + d["p_down"] + d["p_stay"] - 1) < 1e-12
+    agent = make_agent("dp", horizon=3, replan="outcome")
+    agent.reset(np.random.default_rng(0))
+    for bx in range(30, 20, -1):
+        agent.act(Observation(bx, 3, 4))
+    assert agent.plans == 1
+    agent.learn("hit")  # C changed
+    agent.act(Observation(20, 3, 4))
+    assert agent.plans == 2
+    agent.learn("miss")
+    agent.act(Observation(19, 3, 4))
+    agent.act(Observation(18, 3, 4))
+    assert agent.plans == 3
+    agent = make_agent("dp", horizon=3, replan=4)
+    agent.reset(np.random.default_rng(0))
+    for bx in range(30, 20, -1):
+        agent.act(Observation(bx, 3, 4))
+    assert agent.plans == 3  # ticks 1, 5, 9
+
+
+def test_dp_prefers_the_paddle_path_to_a_preferred_bin_two_steps_away():
+    # paddle dynamics: UP moves one bin up, DOWN one down, STAY stays (taught through B counts).
+    agent = make_agent("dp", horizon=2, precision=20.0)
+    agent.reset(np.random.default_rng(0))
+    for p in range(8):
+        for u, d in ((0, 1), (1, -1), (2, 0)):
+            for _ in range(30):
+                agent.B.update(Observation(20, 4, p).index, u, Observation(19, 4, min(max(p + d, 0), 7)).index)
+    agent.prefs.log_pref[2][:] = 0.0
+    agent.prefs.log_pref[2][5] = 4.0  # paddle bin 5 preferred; we start at 3, two UP steps away
+    agent.prefs._refresh()
+    agent.plan()
+    s = Observation(20, 4, 3).index
+    assert int(np.argmin(agent.G[:, s])) == 0
+    # a one-step planner sees no difference between UP and STAY here... except that UP gets closer;
+    # with C peaked at 5 and a deterministic paddle, T = 1 values UP = STAY = DOWN (none reaches 5)
+    one = make_agent("dp", horizon=1)
+    one.reset(np.random.default_rng(0))
+    one.B, one.prefs = agent.B, agent.prefs
+    one.plan()
+    g = one.G[:, s]
+    assert abs(g[0] - g[2]) < 0.05 * abs(g[0])
+
+
+def test_dp_parameter_validation():
+    for bad in ({"horizon": 0}, {"horizon": 1.5}, {"replan": "sometimes"}, {"replan": 0},
+                {"plan_precision": -1}):
+        with pytest.raises(ValueError):
+            make_agent("dp", **bad)
+    assert make_agent("dp", horizon="5", replan="3").replan == 3
