@@ -64,11 +64,11 @@ class PongGameNode(Node):
 
     # -------------------------------------------------------------- startup
     def wait_for_graph(self) -> None:
-        """Start only when encoder, agent and recorder are all matched, so no tick is lost to discovery."""
-        ready = not self.params["expect_subscribers"] or (
-            self.state_pub.get_subscription_count() >= 2 and self.event_pub.get_subscription_count() >= 1
-            and self.count_publishers(c.CMD_TOPIC) >= 1 and self.count_subscribers(c.FRAME_TOPIC) >= 2
-            and self.count_publishers(c.FRAME_TOPIC) >= 1 and self.count_subscribers(c.CMD_TOPIC) >= 2)
+        """Start only when an encoder, an agent (or bridge) and a recorder are all discovered, so no tick is
+        lost to discovery. Roles are recognised by what a node does, not by its name: the agent is a node
+        that both takes /stim/frame and sends /paddle/cmd; the encoder takes /pong/state and sends
+        /stim/frame; the recorder takes state, frames and commands. A publisher alone never counts."""
+        ready = not self.params["expect_subscribers"] or self.graph_has_every_role()
         if not ready:
             self._ready_since = None
             return
@@ -82,6 +82,21 @@ class PongGameNode(Node):
         self.publish_state()
         period = self.params["tick_s"] if self.params["mode"] == "realtime" else self.params["lockstep_timeout_s"]
         self.tick_timer = self.create_timer(period, self.on_tick_timer)
+
+    def graph_has_every_role(self) -> bool:
+        def nodes(infos):
+            return {(i.node_namespace, i.node_name) for i in infos}
+
+        state_subs = nodes(self.get_subscriptions_info_by_topic(c.STATE_TOPIC))
+        frame_pubs = nodes(self.get_publishers_info_by_topic(c.FRAME_TOPIC))
+        frame_subs = nodes(self.get_subscriptions_info_by_topic(c.FRAME_TOPIC))
+        cmd_pubs = nodes(self.get_publishers_info_by_topic(c.CMD_TOPIC))
+        cmd_subs = nodes(self.get_subscriptions_info_by_topic(c.CMD_TOPIC))
+        event_subs = nodes(self.get_subscriptions_info_by_topic(c.EVENT_TOPIC))
+        agents = frame_subs & cmd_pubs
+        encoders = state_subs & frame_pubs
+        recorders = state_subs & frame_subs & cmd_subs & event_subs
+        return bool(agents and encoders and recorders) and self.state_pub.get_subscription_count() >= 2
 
     # -------------------------------------------------------------- commands
     def on_cmd(self, msg) -> None:

@@ -1,0 +1,187 @@
+"""The graph as a graph: real node processes over real DDS (loopback only), real MCAP files read back.
+
+Each test plays a short session; the in-process loop (the same cores, no middleware) is the referee.
+"""
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from recorder.analysis import read_session_log
+from recorder.episodes import read_episodes_csv
+from recorder.mcap_io import file_is_complete, read_messages
+from rig import contract as c
+from rig.dds import lease_domain, loopback_env
+from rig.loop import SessionConfig, run_session
+from rig.orchestrator import run_graph
+from rig.session import episode_keys, run_graph_session
+
+pytestmark = pytest.mark.usefixtures("graph_ok")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def in_process(cfg):
+    return episode_keys(run_session(cfg).episodes)
+
+
+def test_a_session_through_the_graph_equals_the_game_counters_and_the_in_process_loop(tmp_path):
+    cfg = SessionConfig(seed=11, episodes=6)
+    report = run_graph_session(cfg, tmp_path, progress=False)
+    assert report["complete"], report["status"]
+    assert report["log_matches_game_counters"] is True
+    log = read_session_log(str(tmp_path / "session.mcap"))
+    assert log.complete_file
+    assert episode_keys(log.episodes) == episode_keys(read_episodes_csv(str(tmp_path / "game_episodes.csv")))
+    assert episode_keys(log.episodes) == in_process(cfg)
+    # every tick's state and clock is in the log, and every RALLY tick was answered by exactly one command
+    ticks = int(log.end_stats["ticks"])
+    assert log.counts[c.STATE_TOPIC] == log.counts[c.CLOCK_TOPIC] == ticks + 1
+    states = [r.message for r in read_messages(str(tmp_path / "session.mcap"), topics=[c.STATE_TOPIC])]
+    rally_ticks = sum(1 for m in states if m.position[1] == 0)
+    assert log.counts[c.CMD_TOPIC] == log.counts[c.DIAGNOSTICS_TOPIC] == rally_ticks
+    assert log.end_stats["timeouts"] == 0 and log.end_stats["malformed"] == 0
+    assert (tmp_path / "rally_length.png").stat().st_size > 1000
+    assert log.config["seed"] == 11
+
+
+def test_sigkill_of_the_recorder_leaves_a_file_that_reads_back_up_to_its_last_chunk(tmp_path):
+    cfg = SessionConfig(seed=5, episodes=14)
+    killed = {}
+
+    def kill_recorder(pids):
+        killed["pid"] = pids["recorder"]
+
+    def on_progress(done):
+        if done == 9 and "done" not in killed:  # ~3 simulated minutes: at least two flushes behind it
+            os.kill(killed["pid"], signal.SIGKILL)
+            killed["done"] = True
+
+    result = run_graph(cfg, tmp_path, progress=False, on_started=kill_recorder, on_progress=on_progress)
+    assert not result.complete and "recorder died with exit code -9" in result.reason
+    path = str(tmp_path / "session.mcap")
+    assert not file_is_complete(path)
+    log = read_session_log(path)
+    assert log.end_stats is None
+    assert 1 <= len(log.episodes) <= 9
+    assert episode_keys(log.episodes) == in_process(cfg)[:len(log.episodes)]
+
+
+def test_sigkill_of_the_agent_ends_the_run_with_a_clear_report_and_a_closed_log(tmp_path):
+    cfg = SessionConfig(seed=6, episodes=30)
+    pids = {}
+
+    def on_progress(done):
+        if done == 2:
+            os.kill(pids["agent"], signal.SIGKILL)
+
+    report = run_graph_session(cfg, tmp_path, progress=False, on_started=pids.update, on_progress=on_progress)
+    assert report["complete"] is False
+    assert "agent died with exit code -9" in report["status"]
+    assert report["exit_codes"]["agent"] == -9
+    assert all(report["exit_codes"][n] == 0 for n in ("pong_game", "stim_encoder", "recorder"))
+    log = read_session_log(str(tmp_path / "session.mcap"))
+    assert log.complete_file  # the recorder was stopped cleanly and finished its file
+    assert 2 <= len(log.episodes) < 30
+    assert episode_keys(log.episodes) == in_process(cfg)[:len(log.episodes)]
+    assert episode_keys(read_episodes_csv(str(tmp_path / "game_episodes.csv"))) == episode_keys(log.episodes)
+
+
+def test_malformed_nan_and_out_of_range_inputs_are_counted_and_ignored(tmp_path):
+    cfg = SessionConfig(seed=8, episodes=8)
+    rogue = {}
+
+    def on_started(pids):  # the rogue floods the graph from before the game starts to the end
+        rogue["proc"] = subprocess.Popen([sys.executable, str(ROOT / "tests" / "rogue_publisher.py")],
+                                         env=rogue["env"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.DEVNULL)
+
+    with lease_domain() as lease:
+        domain = lease.domain_id
+        rogue["env"] = dict(loopback_env(domain), PYTHONPATH=str(ROOT))
+    try:
+        report = run_graph_session(cfg, tmp_path, progress=False, domain_id=domain, on_started=on_started)
+    finally:
+        if "proc" in rogue:
+            rogue["proc"].send_signal(signal.SIGINT)
+            rogue["proc"].wait(10)
+    assert report["complete"], report["status"]
+    stats = report["game_end_statistics"]
+    assert stats["malformed"] > 0
+    assert episode_keys(read_session_log(str(tmp_path / "session.mcap")).episodes) == in_process(cfg)
+    agent_log = (tmp_path / "logs" / "agent.log").read_text()
+    encoder_log = (tmp_path / "logs" / "stim_encoder.log").read_text()
+    assert "ignored stimulation frame" in agent_log and "malformed_frames" in agent_log
+    assert "ignored game state" in encoder_log
+    assert "Traceback" not in agent_log + encoder_log + (tmp_path / "logs" / "pong_game.log").read_text()
+
+
+def _counter(iface, name):
+    """Packet counters from /proc/net/dev, which belongs to this network namespace."""
+    column = {"rx_packets": 1, "tx_packets": 9}[name]
+    with open("/proc/net/dev") as f:
+        for line in f.readlines()[2:]:
+            dev, _, data = line.partition(":")
+            if dev.strip() == iface:
+                return int(data.split()[column])
+    raise KeyError(iface)
+
+
+def test_a_session_sends_zero_packets_on_a_non_loopback_interface(tmp_path):
+    setup = ("ip link add rigveth0 type veth peer name rigveth1 && ip addr add 192.0.2.1/24 dev rigveth0 && "
+             "ip addr add 192.0.2.2/24 dev rigveth1 && "
+             "sysctl -qw net.ipv6.conf.rigveth0.disable_ipv6=1 net.ipv6.conf.rigveth1.disable_ipv6=1 && "
+             "ip link set rigveth0 up && ip link set rigveth1 up")
+    made = subprocess.run(["sh", "-c", setup], capture_output=True, text=True)
+    if made.returncode != 0:
+        subprocess.run(["ip", "link", "del", "rigveth0"], capture_output=True)
+        pytest.skip(f"cannot create a veth pair here: {made.stderr.strip()}")
+    try:
+        before = {i: (_counter(i, "tx_packets"), _counter(i, "rx_packets")) for i in ("rigveth0", "rigveth1")}
+        lo_before = _counter("lo", "tx_packets")
+        report = run_graph_session(SessionConfig(seed=2, episodes=3), tmp_path, progress=False)
+        after = {i: (_counter(i, "tx_packets"), _counter(i, "rx_packets")) for i in ("rigveth0", "rigveth1")}
+        assert report["complete"], report["status"]
+        assert after == before, f"DDS traffic left loopback: {before} -> {after}"
+        assert _counter("lo", "tx_packets") - lo_before > 1000  # the session did talk, on loopback
+    finally:
+        subprocess.run(["ip", "link", "del", "rigveth0"], capture_output=True)
+
+
+def test_realtime_mode_paces_on_the_wall_clock_and_logs_command_latency(tmp_path):
+    cfg = SessionConfig(seed=3, episodes=None, minutes=0.1)  # 6 s of rig time = 100 ticks of 60 ms
+    report = run_graph_session(cfg, tmp_path, mode="realtime", progress=False)
+    assert report["complete"], report["status"]
+    stats = report["game_end_statistics"]
+    assert stats["ticks"] == 100
+    assert report["wall_s"] > 100 * 0.06  # it cannot run faster than the rig's pace
+    assert stats["latency_median_ms"] > 0 and stats["latency_p99_ms"] >= stats["latency_median_ms"]
+    states = [r.message for r in read_messages(str(tmp_path / "session.mcap"), topics=[c.STATE_TOPIC])]
+    latencies = [m.position[12] for m in states if m.position[12] == m.position[12]]  # not NaN
+    assert len(latencies) + stats["late"] >= 90  # every answered tick carries its latency
+
+
+def test_ctrl_c_stops_every_node_and_keeps_a_readable_log(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--episodes", "200", "--seed", "1",
+                             "--out", str(out), "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    log = out / "logs" / "pong_game.log"
+    for _ in range(600):
+        if log.exists() and "PROGRESS episodes=2" in log.read_text():
+            break
+        try:
+            proc.wait(0.1)
+            break
+        except subprocess.TimeoutExpired:
+            pass
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, output
+    assert "INCOMPLETE - interrupted" in output
+    assert file_is_complete(str(out / "session.mcap"))
+    assert len(read_session_log(str(out / "session.mcap")).episodes) >= 2
+    leftover = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
+    assert leftover == [], f"node processes still running: {leftover}"
