@@ -78,6 +78,7 @@ class PongGameNode(Node):
             return
         self.startup_timer.cancel()
         self._started = True
+        self._start_wall = time.monotonic()
         self.get_logger().info(f"graph ready; session starts ({self.params['mode']})")
         self.publish_state()
         period = self.params["tick_s"] if self.params["mode"] == "realtime" else self.params["lockstep_timeout_s"]
@@ -159,7 +160,7 @@ class PongGameNode(Node):
         summary = dict(c.event_counters(state), episodes=len(self.game.episodes), ticks=state.tick,
                        latency_median_ms=lat[len(lat) // 2] if lat else float("nan"),
                        latency_p99_ms=lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan"),
-                       **self.stats)
+                       play_wall_s=time.monotonic() - self._start_wall, **self.stats)
         self.event_pub.publish(c.event_to_msg("end", self.clock_, state.tick, summary))
         self.get_logger().info(f"session over: {len(self.game.episodes)} rallies, {state.total_hits} hits, "
                                f"{state.tick} ticks, {self.stats}")

@@ -40,7 +40,13 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
         report["status"] += "; no session.mcap was written"
         _write_json(out_dir / "metrics.json", report)
         return report
-    log = read_session_log(str(mcap_path))
+    try:
+        log = read_session_log(str(mcap_path))
+    except Exception as exc:  # e.g. a recorder killed before its first chunk: say so, keep the file
+        report["complete"] = False
+        report["status"] += f"; session.mcap is unreadable ({type(exc).__name__}: {exc})"
+        _write_json(out_dir / "metrics.json", report)
+        return report
     episodes = log.episodes
     write_episodes_csv(str(out_dir / "episodes.csv"), episodes)
     game_csv = out_dir / "game_episodes.csv"

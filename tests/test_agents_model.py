@@ -175,3 +175,11 @@ def test_incremental_te_b_matches_recomputation():
 
 def test_softmax():
     assert softmax(np.array([0.0, math.log(3)])) == pytest.approx([0.25, 0.75])
+
+
+def test_strong_preferences_keep_a_finite_log_c():
+    prefs = Preferences(kind="modality", rate=400.0, window=1)
+    prefs.update([Observation(0, 0, 0).index], "hit")  # exp(-400) underflows in C, not in ln C
+    assert np.all(np.isfinite(prefs.log_C[2])) and prefs.log_C[2][1] == pytest.approx(-400.0)
+    B = trained_model(seed=1, n=200)
+    assert np.all(np.isfinite(risk_all_states(B, prefs))) and np.all(np.isfinite(risk_at_state(B, prefs, 3)))

@@ -159,8 +159,10 @@ def test_realtime_mode_paces_on_the_wall_clock_and_logs_command_latency(tmp_path
     assert report["wall_s"] > 100 * 0.06  # it cannot run faster than the rig's pace
     assert stats["latency_median_ms"] > 0 and stats["latency_p99_ms"] >= stats["latency_median_ms"]
     states = [r.message for r in read_messages(str(tmp_path / "session.mcap"), topics=[c.STATE_TOPIC])]
-    latencies = [m.position[12] for m in states if m.position[12] == m.position[12]]  # not NaN
-    assert len(latencies) + stats["late"] >= 90  # every answered tick carries its latency
+    answered = [m.position[12] for m in states if m.position[12] == m.position[12]]  # latency not NaN
+    asked = sum(1 for m in states if m.position[1] == 0 and m.position[0] < stats["ticks"])  # RALLY ticks played
+    assert asked > 50
+    assert len(answered) + stats["late"] == asked  # each tick asked was answered in time (with latency) or late
 
 
 def test_ctrl_c_stops_every_node_and_keeps_a_readable_log(tmp_path):

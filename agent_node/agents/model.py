@@ -44,6 +44,13 @@ def softmax(x: np.ndarray, axis: int = 0) -> np.ndarray:
     return e / np.sum(e, axis=axis, keepdims=True)
 
 
+def log_softmax(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """ln sigma(x) = x - logsumexp(x), finite wherever x is."""
+    x = np.asarray(x, dtype=float)
+    z = x - np.max(x, axis=axis, keepdims=True)
+    return z - np.log(np.sum(np.exp(z), axis=axis, keepdims=True))
+
+
 def entropy(p: np.ndarray, axis: int = 0) -> np.ndarray:
     """Shannon entropy H(p) = -sum p ln p of the distribution(s) along `axis` (0 ln 0 = 0)."""
     p = np.asarray(p, dtype=float)
@@ -294,8 +301,10 @@ class Preferences:
         self._refresh()
 
     def _refresh(self) -> None:
-        self.C = [softmax(c) for c in self.log_pref]
-        self.log_C = [np.log(c) for c in self.C]
+        # ln C = c - logsumexp(c), computed directly: C itself may underflow to 0 once preferences are
+        # strong, ln C stays finite (a very unpreferred outcome costs many nats, never infinitely many)
+        self.log_C = [log_softmax(c) for c in self.log_pref]
+        self.C = [np.exp(lc) for lc in self.log_C]
         self._te = float(sum(entropy(c) for c in self.C))
 
     def update(self, states: Sequence[int], outcome: str) -> None:

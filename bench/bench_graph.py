@@ -1,0 +1,72 @@
+"""Closed-loop speed of the rig: ticks per second through the ROS 2 graph (LOCKSTEP) and in-process, and the
+command latency distribution in REALTIME mode. Prints its figures; asserts nothing.
+
+Run inside a private network namespace (`make bench`). Targets (issue 2): >= 500 ticks/s through the graph,
+>= 20,000 ticks/s in-process with the random agent, realtime p99 command latency < 5 ms.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from rig.loop import SessionConfig, run_session
+from rig.session import run_graph_session
+
+
+def in_process(seeds, episodes):
+    rates = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        r = run_session(SessionConfig(seed=seed, episodes=episodes))
+        rates.append(r.ticks / (time.perf_counter() - t0))
+    return rates
+
+
+def graph(seeds, episodes, mode="lockstep", minutes=None):
+    rows = []
+    for seed in seeds:
+        with tempfile.TemporaryDirectory() as d:
+            cfg = SessionConfig(seed=seed, episodes=None if minutes else episodes, minutes=minutes)
+            rep = run_graph_session(cfg, Path(d), mode=mode, progress=False)
+            stats = rep["game_end_statistics"] or {}
+            rows.append((rep, stats))
+            if not rep["complete"]:
+                print(f"  seed {seed}: INCOMPLETE - {rep['status']}")
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--episodes", type=int, default=70)
+    ap.add_argument("--realtime-minutes", type=float, default=0.5, help="simulated = wall minutes in realtime")
+    args = ap.parse_args()
+    seeds = list(range(args.seeds))
+
+    print(f"in-process, random agent, {args.episodes} episodes x {len(seeds)} seeds")
+    rates = in_process(seeds, args.episodes)
+    print(f"  ticks/s: median {statistics.median(rates):,.0f}  (min {min(rates):,.0f}, max {max(rates):,.0f})")
+
+    print(f"graph LOCKSTEP, random agent, {args.episodes} episodes x {len(seeds)} seeds (4 node processes)")
+    rows = graph(seeds, args.episodes)
+    play = [s["ticks"] / s["play_wall_s"] for _, s in rows if s]
+    total = [r["wall_s"] for r, _ in rows]
+    print(f"  ticks/s while playing: median {statistics.median(play):,.0f}  (min {min(play):,.0f}, "
+          f"max {max(play):,.0f})")
+    print(f"  wall per session incl. start-up and shut-down: median {statistics.median(total):.1f} s")
+    print(f"  lockstep command latency: median {statistics.median(s['latency_median_ms'] for _, s in rows):.2f} ms,"
+          f" p99 {statistics.median(s['latency_p99_ms'] for _, s in rows):.2f} ms; timeouts "
+          f"{sum(s['timeouts'] for _, s in rows):g}")
+    print(f"  graph / in-process speed: {statistics.median(play) / statistics.median(rates):.3f}")
+
+    print(f"graph REALTIME, random agent, {args.realtime_minutes:g} min at 60 ms per tick")
+    (rep, s), = graph([0], None, mode="realtime", minutes=args.realtime_minutes)
+    print(f"  command latency: median {s['latency_median_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms; "
+          f"late {s['late']:g} of {s['ticks']:g} ticks")
+
+
+if __name__ == "__main__":
+    main()
