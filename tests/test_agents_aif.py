@@ -19,9 +19,7 @@ def agent_with_paddle_model(preferred_bin, precision=8.0):
     for u, p2 in ((0, 4), (1, 2), (2, 3)):
         for _ in range(50):
             agent.B.update(s, u, Observation(19, 4, p2).index)
-    agent.prefs.log_pref[2][:] = 0.0
-    agent.prefs.log_pref[2][preferred_bin] = 3.0
-    agent.prefs._refresh()
+    agent.prefs.set_log_preferences(2, np.where(np.arange(8) == preferred_bin, 3.0, 0.0))
     return agent, s
 
 

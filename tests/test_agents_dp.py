@@ -113,9 +113,7 @@ def test_dp_prefers_the_paddle_path_to_a_preferred_bin_two_steps_away():
         for u, d in ((0, 1), (1, -1), (2, 0)):
             for _ in range(30):
                 agent.B.update(Observation(20, 4, p).index, u, Observation(19, 4, min(max(p + d, 0), 7)).index)
-    agent.prefs.log_pref[2][:] = 0.0
-    agent.prefs.log_pref[2][5] = 4.0  # paddle bin 5 preferred; we start at 3, two UP steps away
-    agent.prefs._refresh()
+    agent.prefs.set_log_preferences(2, np.where(np.arange(8) == 5, 4.0, 0.0))  # bin 5: two UP steps from 3
     agent.plan()
     s = Observation(20, 4, 3).index
     assert int(np.argmin(agent.G[:, s])) == 0

@@ -139,9 +139,8 @@ def test_fast_risk_matches_the_generic_efe_on_the_joint_prediction(kind):
     B = trained_model()
     prefs = Preferences(kind=kind, rate=1.0, window=8)
     rng = np.random.default_rng(5)
-    for arr in prefs.log_pref:
-        arr[:] = rng.normal(size=arr.shape)
-    prefs._refresh()
+    for i, arr in enumerate(prefs.log_pref):
+        prefs.set_log_preferences(i, rng.normal(size=arr.shape))
     if kind == "modality":
         # A_m: the marginalisation of the joint state onto modality m
         idx = np.arange(N_STATES)
@@ -183,3 +182,20 @@ def test_strong_preferences_keep_a_finite_log_c():
     assert np.all(np.isfinite(prefs.log_C[2])) and prefs.log_C[2][1] == pytest.approx(-400.0)
     B = trained_model(seed=1, n=200)
     assert np.all(np.isfinite(risk_all_states(B, prefs))) and np.all(np.isfinite(risk_at_state(B, prefs, 3)))
+
+
+def test_one_step_risk_fast_path_equals_the_vectorised_risk_while_learning():
+    from agent_node.agents.model import OneStepRisk
+    rng = np.random.default_rng(9)
+    B = FactorisedB(prior=1.0)
+    prefs = Preferences(kind="modality", rate=0.7, window=5)
+    fast = OneStepRisk(B, prefs)
+    for step in range(400):
+        s, u, s2 = int(rng.integers(N_STATES)), int(rng.integers(3)), int(rng.integers(N_STATES))
+        B.update(s, u, s2)
+        fast.on_update(s, u, s2)
+        if step % 97 == 0:
+            prefs.update([int(x) for x in rng.integers(N_STATES, size=6)], "hit" if step % 2 else "miss")
+        if step % 13 == 0:
+            probe = int(rng.integers(N_STATES))
+            assert fast(probe) == pytest.approx(risk_at_state(B, prefs, probe), rel=1e-9, abs=1e-9)

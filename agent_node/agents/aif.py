@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent_node.agents.model import action_distribution, risk_at_state
+from agent_node.agents.model import OneStepRisk, risk_at_state, softmax3
 from agent_node.agents.model_agent import ModelBasedAgent
 
 
@@ -28,9 +28,21 @@ class AifAgent(ModelBasedAgent):
 
     name = "aif"
 
+    def _init_model(self) -> None:
+        super()._init_model()
+        # the O(1) per-step path for per-modality C; the joint C uses the vectorised row (304 x 8)
+        self._risk = OneStepRisk(self.B, self.prefs) if self.pref == "modality" else None
+
+    def on_transition(self, s: int, u: int, s_next: int) -> None:
+        if self._risk is not None:
+            self._risk.on_update(s, u, s_next)
+
     def expected_free_energy(self, s: int) -> np.ndarray:
         ambiguity = 0.0  # E_{Q(s'|u)} H[P(o|s')] = 0 for A = identity (model.expected_ambiguity)
-        return risk_at_state(self.B, self.prefs, s) + ambiguity
+        risk = self._risk(s) if self._risk is not None else risk_at_state(self.B, self.prefs, s).tolist()
+        return np.array(risk) + ambiguity
 
     def action_probabilities(self, s: int) -> np.ndarray:
-        return action_distribution(self.expected_free_energy(s), self.precision, np.log(self.E))
+        ambiguity = 0.0  # as above
+        risk = self._risk(s) if self._risk is not None else risk_at_state(self.B, self.prefs, s).tolist()
+        return softmax3([r + ambiguity for r in risk], self.precision, self.log_E)

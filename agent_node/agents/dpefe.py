@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from agent_node.agents.model import FactorisedB, action_distribution, dpefe_plan, risk_all_states
+from agent_node.agents.model import FactorisedB, dpefe_plan, risk_all_states, softmax3
 from agent_node.agents.model_agent import ModelBasedAgent
 from agent_node.agents.params import as_float, as_int
 
@@ -83,12 +83,8 @@ class DpAgent(ModelBasedAgent):
             self.plan()
         self._new_rally = False
         self._ticks_since_plan += 1
-        return action_distribution(self.G[:, s], self.precision, np.log(self.E))
+        return softmax3(self.G[:, s].tolist(), self.precision, self.log_E)
 
     def on_outcome(self, outcome: str) -> None:
         if outcome == "miss":
             self._new_rally = True
-
-    def diagnostics(self):
-        d = super().diagnostics()
-        return d

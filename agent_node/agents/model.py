@@ -189,23 +189,58 @@ class FactorisedB:
         self.paddle = np.zeros((N_ACTIONS, N_PADDLE_Y, N_PADDLE_Y))  # [u, paddle, paddle']
         self.paddle_n = np.zeros((N_ACTIONS, N_PADDLE_Y))
         self.version = 0  # bumps on every update: planners re-plan when it changed
-        # entropies of every predictive distribution, for TE(B) without recomputation
-        self._h_ball = np.full(N_BALL, math.log(N_BALL))
-        self._h_paddle = np.full((N_ACTIONS, N_PADDLE_Y), math.log(N_PADDLE_Y))
+        # Running sums S = sum_i (c_i + a_i) ln(c_i + a_i) per predictive distribution (a_i = prior / K):
+        # with Z = n + prior, the entropy is H = ln Z - S / Z and D_KL[q || C] = S / Z - ln Z - T / Z with
+        # T = sum_i (c_i + a_i) ln C_i, so one new count updates them in O(1) (see OneStepRisk).
+        self._a = {k: self.prior / k for k in (N_BALL, N_BALL_X, N_BALL_Y, N_PADDLE_Y)}
+        xlx = {k: a * math.log(a) for k, a in self._a.items()}
+        self.S_ball = np.full(N_BALL, N_BALL * xlx[N_BALL])
+        self.S_ball_x = np.full(N_BALL, N_BALL_X * xlx[N_BALL_X])
+        self.S_ball_y = np.full(N_BALL, N_BALL_Y * xlx[N_BALL_Y])
+        self.S_paddle = np.full((N_ACTIONS, N_PADDLE_Y), N_PADDLE_Y * xlx[N_PADDLE_Y])
+        self._te = N_ACTIONS * N_STATES * math.log(N_STATES)  # TE(B), kept incrementally
 
     # -- learning
+    @staticmethod
+    def _xlx_step(c: float, a: float) -> float:
+        """(c + 1 + a) ln(c + 1 + a) - (c + a) ln(c + a): the change of S when a cell's count c grows by 1."""
+        return (c + 1.0 + a) * math.log(c + 1.0 + a) - (c + a) * math.log(c + a)
+
     def update(self, s: int, u: int, s_next: int) -> None:
         b, p = divmod(s, N_PADDLE_Y)
         b2, p2 = divmod(s_next, N_PADDLE_Y)
+        bx2, by2 = divmod(b2, N_BALL_Y)
+        a, step = self._a, self._xlx_step
+        h_b_old, h_p_old = self.ball_entropy(b), self.paddle_entropy(u, p)
+        self.S_ball[b] += step(float(self.ball[b, b2]), a[N_BALL])
+        self.S_ball_x[b] += step(float(self.ball_x[b, bx2]), a[N_BALL_X])
+        self.S_ball_y[b] += step(float(self.ball_y[b, by2]), a[N_BALL_Y])
+        self.S_paddle[u, p] += step(float(self.paddle[u, p, p2]), a[N_PADDLE_Y])
         self.ball[b, b2] += 1.0
-        self.ball_x[b, b2 // N_BALL_Y] += 1.0
-        self.ball_y[b, b2 % N_BALL_Y] += 1.0
+        self.ball_x[b, bx2] += 1.0
+        self.ball_y[b, by2] += 1.0
         self.ball_n[b] += 1.0
         self.paddle[u, p, p2] += 1.0
         self.paddle_n[u, p] += 1.0
-        self._h_ball[b] = _dirichlet_mean_entropy(self.ball[b], self.ball_n[b], self.prior)
-        self._h_paddle[u, p] = _dirichlet_mean_entropy(self.paddle[u, p], self.paddle_n[u, p], self.prior)
+        self._te += (N_ACTIONS * N_PADDLE_Y * (self.ball_entropy(b) - h_b_old)
+                     + N_BALL * (self.paddle_entropy(u, p) - h_p_old))
         self.version += 1
+
+    def ball_entropy(self, b: int) -> float:
+        z = float(self.ball_n[b]) + self.prior
+        return math.log(z) - float(self.S_ball[b]) / z
+
+    def paddle_entropy(self, u: int, p: int) -> float:
+        z = float(self.paddle_n[u, p]) + self.prior
+        return math.log(z) - float(self.S_paddle[u, p]) / z
+
+    def ball_entropies(self) -> np.ndarray:
+        z = self.ball_n + self.prior
+        return np.log(z) - self.S_ball / z
+
+    def paddle_entropies(self) -> np.ndarray:
+        z = self.paddle_n + self.prior
+        return np.log(z) - self.S_paddle / z
 
     # -- predictions (Dirichlet means)
     def ball_prediction(self, b: int) -> np.ndarray:
@@ -257,15 +292,65 @@ class FactorisedB:
     def total_entropy(self) -> float:
         """TE(B) of the implied joint B: the sum over all 3 x 2432 columns P(s' | s, u) of their entropy.
         H of a column is H(ball column) + H(paddle column), so TE = 3 * 8 * sum_b H_b + 304 * sum_{u,p} H_up.
-        Uniform (no data): 3 * 2432 * ln 2432."""
-        return float(N_ACTIONS * N_PADDLE_Y * np.sum(self._h_ball) + N_BALL * np.sum(self._h_paddle))
+        Uniform (no data): 3 * 2432 * ln 2432. Kept incrementally (O(1) per update)."""
+        return self._te
 
 
-def _dirichlet_mean_entropy(counts: np.ndarray, n: float, prior: float) -> float:
-    """Entropy of (counts + prior / K) / (n + prior) without allocating over zero cells twice."""
-    K = counts.shape[0]
-    p = (counts + prior / K) / (n + prior)
-    return float(-np.dot(p, np.log(p)))
+class OneStepRisk:
+    """AIF-1's per-modality risk in O(1) per step: D_KL[Q(o_m'|s,u) || C_m] for the current state from the
+    running sums of FactorisedB (S) and the cross terms T = sum_i (c_i + a_i) ln C_i kept here. T is
+    rebuilt (a few mat-vecs) when C changes and updated by one addition per learned transition. Equal to
+    risk_at_state (tests); per-modality preferences only."""
+
+    def __init__(self, B: FactorisedB, prefs: "Preferences") -> None:
+        self.B, self.prefs = B, prefs
+        self.refresh()
+
+    def refresh(self) -> None:
+        B, (lx, ly, lp) = self.B, self.prefs.log_C
+        self._lx, self._ly, self._lp = lx.tolist(), ly.tolist(), lp.tolist()
+        self.T_x = B.ball_x @ lx + B._a[N_BALL_X] * float(np.sum(lx))
+        self.T_y = B.ball_y @ ly + B._a[N_BALL_Y] * float(np.sum(ly))
+        self.T_p = B.paddle @ lp + B._a[N_PADDLE_Y] * float(np.sum(lp))
+        self._version = self.prefs.version
+        self._b_version = B.version
+
+    def on_update(self, s: int, u: int, s_next: int) -> None:
+        """Call after B.update(s, u, s_next)."""
+        if self._version != self.prefs.version or self._b_version != self.B.version - 1:
+            self.refresh()  # C changed, or B learned something this object was not told about
+            return
+        self._b_version = self.B.version
+        b, p = divmod(s, N_PADDLE_Y)
+        b2, p2 = divmod(s_next, N_PADDLE_Y)
+        self.T_x[b] += self._lx[b2 // N_BALL_Y]
+        self.T_y[b] += self._ly[b2 % N_BALL_Y]
+        self.T_p[u, p] += self._lp[p2]
+
+    def __call__(self, s: int):
+        """[G_risk(UP), G_risk(DOWN), G_risk(STAY)] as Python floats."""
+        if self._version != self.prefs.version or self._b_version != self.B.version:
+            self.refresh()
+        B = self.B
+        b, p = divmod(s, N_PADDLE_Y)
+        z = float(B.ball_n[b]) + B.prior
+        lz = math.log(z)
+        k_ball = (float(B.S_ball_x[b]) + float(B.S_ball_y[b]) - float(self.T_x[b]) - float(self.T_y[b])) / z \
+            - 2.0 * lz
+        out = []
+        for u in range(N_ACTIONS):
+            zp = float(B.paddle_n[u, p]) + B.prior
+            out.append(k_ball + (float(B.S_paddle[u, p]) - float(self.T_p[u, p])) / zp - math.log(zp))
+        return out
+
+
+def softmax3(g, precision: float, log_e=(0.0, 0.0, 0.0)):
+    """sigma(ln E - precision * g) for three actions in plain Python (the per-step fast path)."""
+    x = [log_e[i] - precision * g[i] for i in range(3)]
+    m = max(x)
+    e = [math.exp(v - m) for v in x]
+    z = e[0] + e[1] + e[2]
+    return np.array([e[0] / z, e[1] / z, e[2] / z])
 
 
 # ---------------------------------------------------------------------------------- the model's C
@@ -306,6 +391,12 @@ class Preferences:
         self.log_C = [log_softmax(c) for c in self.log_pref]
         self.C = [np.exp(lc) for lc in self.log_C]
         self._te = float(sum(entropy(c) for c in self.C))
+
+    def set_log_preferences(self, index: int, values) -> None:
+        """Set one log-preference vector (index into log_pref) by hand, e.g. in tests or for a fixed C."""
+        self.log_pref[index][:] = values
+        self.version += 1
+        self._refresh()
 
     def update(self, states: Sequence[int], outcome: str) -> None:
         """Apply the rule to the windowed states (joint indices), most recent last."""
@@ -358,7 +449,7 @@ def risk_at_state(B: FactorisedB, prefs: Preferences, s: int) -> np.ndarray:
         return kx + ky + kp
     qb = B.ball_prediction(b)
     cross = (qb @ prefs.log_C[0].reshape(N_BALL, N_PADDLE_Y)) @ qp.T  # (3,)
-    return -B._h_ball[b] - B._h_paddle[:, p] - cross
+    return -B.ball_entropy(b) - B.paddle_entropies()[:, p] - cross
 
 
 def risk_all_states(B: FactorisedB, prefs: Preferences, Bb: np.ndarray = None, Bp: np.ndarray = None

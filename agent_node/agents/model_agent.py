@@ -46,6 +46,7 @@ class ModelBasedAgent(Agent):
         # E: uniform action prior (ln E = 0); D: uniform state prior. With A = identity and every sensory
         # frame observed, D never enters a decision; E is what the agent acts from when there is no input.
         self.E = np.full(N_ACTIONS, 1.0 / N_ACTIONS)
+        self.log_E = tuple(float(x) for x in np.log(self.E))
         self._init_model()
 
     def _init_model(self) -> None:
@@ -69,6 +70,7 @@ class ModelBasedAgent(Agent):
             s = observation.index
             if self._prev is not None:
                 self.B.update(self._prev[0], self._prev[1], s)
+                self.on_transition(self._prev[0], self._prev[1], s)
             self._window.append(s)
             p = self.action_probabilities(s)
         u = sample_categorical(p, self.rng)
@@ -82,6 +84,9 @@ class ModelBasedAgent(Agent):
         if outcome == "miss":
             self._prev = None
         self.on_outcome(outcome)
+
+    def on_transition(self, s: int, u: int, s_next: int) -> None:
+        """Hook for subclasses: called after B learned (s, u) -> s_next."""
 
     def on_outcome(self, outcome: str) -> None:
         """Hook for subclasses (e.g. re-planning cadence)."""
