@@ -2,6 +2,7 @@
 
     rig run [--episodes N | --minutes M] [--seed S] [--agent NAME] [--condition C] [--out DIR] [--realtime]
     rig analyze session.mcap [--timing paper] [--aggregation per-minute-mean] [--plot out.png]
+    rig replay session.mcap [--rate X] [--domain-id N]      rig record --out FILE.mcap --domain-id N
     rig info
 """
 from __future__ import annotations
@@ -59,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="rig", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,analyze,info}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,analyze,replay,record,info}")
 
     run = sub.add_parser("run", help="play one session through the ROS 2 graph (or in-process)",
                          description="Start the game, encoder, agent and recorder as separate ROS 2 processes on "
@@ -100,6 +101,24 @@ def build_parser() -> argparse.ArgumentParser:
                     help="per-rally means (default) or the paper's mean of per-minute means")
     an.add_argument("--plot", type=Path, default=None, help="PNG of rally length over time (default beside the log)")
     an.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+    rp = sub.add_parser("replay", help="publish a recorded session back onto a live graph",
+                        description="Publish every message of a session.mcap on its recorded topic, raw, in "
+                                    "log-time order with its recorded timing divided by --rate, on loopback-only "
+                                    "DDS. Join a running graph with --domain-id (e.g. one started by `rig record`).")
+    rp.add_argument("mcap", type=Path)
+    rp.add_argument("--rate", type=float, default=1.0, help="speed factor: 1 = recorded timing (default), "
+                                                           "10 = ten times faster, 0 = as fast as possible")
+    rp.add_argument("--domain-id", type=_non_negative_int, default=None,
+                    help="ROS_DOMAIN_ID of the graph to publish into (default: a free one, printed)")
+    rp.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers (default 10)")
+
+    rc = sub.add_parser("record", help="record every rig topic of a live graph to MCAP (until its 'end' event)",
+                        description="Start the recorder node alone on loopback-only DDS, e.g. to capture a "
+                                    "bridge's session or a `rig replay`. Stops after the game's 'end' event, or on "
+                                    "Ctrl-C.")
+    rc.add_argument("--out", type=Path, required=True, help="MCAP file to write")
+    rc.add_argument("--domain-id", type=_non_negative_int, required=True, help="ROS_DOMAIN_ID of the graph")
 
     sub.add_parser("info", help="versions, topics, agents, conditions and the DDS settings")
     return parser
@@ -171,6 +190,38 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -> int:
+    """Run one rig node in the foreground on loopback-only DDS; Ctrl-C reaches it and it closes cleanly."""
+    import subprocess
+
+    from rig.dds import lease_domain, loopback_env
+    from rig.orchestrator import ros_args
+
+    if domain_id is None:
+        lease = lease_domain()
+        domain_id = lease.domain_id
+    print(f"{label} on ROS_DOMAIN_ID={domain_id} (loopback only)", flush=True)
+    proc = subprocess.Popen([sys.executable, "-m", module] + ros_args(params), env=loopback_env(domain_id))
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        return proc.wait()
+
+
+def cmd_replay(args) -> int:
+    if not args.mcap.is_file():
+        raise SystemExit(f"rig replay: error: {args.mcap} is not a file")
+    if args.rate < 0:
+        raise SystemExit("rig replay: error: --rate must be >= 0")
+    return _run_node("recorder.replay", {"path": str(args.mcap.resolve()), "rate": float(args.rate),
+                                         "wait_s": float(args.wait)}, args.domain_id, f"replaying {args.mcap}")
+
+
+def cmd_record(args) -> int:
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    return _run_node("recorder.node", {"path": str(args.out.resolve())}, args.domain_id, f"recording to {args.out}")
+
+
 def cmd_info(args) -> int:
     from importlib import metadata
 
@@ -196,7 +247,9 @@ def cmd_info(args) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    return {"run": cmd_run, "analyze": cmd_analyze, "info": cmd_info}[args.command](args)
+    commands = {"run": cmd_run, "analyze": cmd_analyze, "replay": cmd_replay, "record": cmd_record,
+                "info": cmd_info}
+    return commands[args.command](args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,106 @@
+"""replay: publish a recorded session back onto a live graph, raw CDR, with its recorded timing (or faster).
+
+Messages go out in the file's log-time order, each on its recorded topic and type, paced by the recorded
+log-time gaps divided by `rate` (rate 0 = as fast as possible). Before the first message the replayer waits
+until every topic it will publish has at least one matched subscriber (or `wait_s` passes), so nothing is
+published into the void. Analysis nodes, a recorder or a Foxglove bridge can consume it like a live rig.
+"""
+from __future__ import annotations
+
+import time
+from typing import Iterator, List, NamedTuple, Optional
+
+from rclpy.node import Node
+from rclpy.task import Future
+
+from recorder.mcap_io import file_is_complete
+from rig import contract as c
+from rig.runtime import drain
+
+
+class RawRecord(NamedTuple):
+    topic: str
+    schema_name: str
+    log_time_ns: int
+    data: bytes
+
+
+def raw_records(path: str, topics: Optional[List[str]] = None) -> Iterator[RawRecord]:
+    """Undecoded messages in log-time order (file order for a cut-off file)."""
+    from mcap.reader import NonSeekingReader, SeekingReader
+
+    with open(path, "rb") as f:
+        if file_is_complete(path):
+            it = SeekingReader(f).iter_messages(topics=topics, log_time_order=True)
+        else:
+            it = NonSeekingReader(f, record_size_limit=None).iter_messages(topics=topics, log_time_order=False)
+        try:
+            for schema, channel, message in it:
+                yield RawRecord(channel.topic, schema.name, message.log_time, message.data)
+        except Exception:  # the cut-off end of a killed recorder's file
+            return
+
+
+def ros_type(schema_name: str):
+    """'sensor_msgs/JointState' -> the installed message class."""
+    pkg, _, name = schema_name.replace("/msg/", "/").partition("/")
+    module = __import__(f"{pkg}.msg", fromlist=[name])
+    return getattr(module, name)
+
+
+class ReplayNode(Node):
+    def __init__(self) -> None:
+        super().__init__("replay")
+        p = {name: self.declare_parameter(name, default).value for name, default in (
+            ("path", "session.mcap"), ("rate", 1.0), ("wait_s", 10.0), ("min_subscribers", 1))}
+        if p["rate"] < 0:
+            raise ValueError(f"rate must be >= 0 (0 = as fast as possible), got {p['rate']}")
+        self.params = p
+        self.records = list(raw_records(p["path"]))
+        self.finished = Future()
+        self.published = 0
+        qos = c.rig_qos()
+        self.pubs = {}
+        for rec in self.records:
+            if rec.topic not in self.pubs:
+                self.pubs[rec.topic] = self.create_publisher(ros_type(rec.schema_name), rec.topic, qos)
+        self._waited_since = time.monotonic()
+        self.get_logger().info(f"replaying {len(self.records)} messages on {len(self.pubs)} topics "
+                               f"at rate {p['rate']:g}")
+        self.timer = self.create_timer(0.05, self.start_when_matched)
+
+    def start_when_matched(self) -> None:
+        matched = all(pub.get_subscription_count() >= self.params["min_subscribers"] for pub in self.pubs.values())
+        if not matched and time.monotonic() - self._waited_since < self.params["wait_s"]:
+            return
+        self.timer.cancel()
+        time.sleep(0.3)  # discovery is symmetric but not simultaneous: let the subscribers match us too
+        self.play()
+
+    def play(self) -> None:
+        """One pass over the records; a plain loop, since nothing needs servicing meanwhile."""
+        rate = self.params["rate"]
+        t0_wall, t0_log = time.monotonic(), self.records[0].log_time_ns if self.records else 0
+        for rec in self.records:
+            if rate > 0:
+                due = t0_wall + (rec.log_time_ns - t0_log) / 1e9 / rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            self.pubs[rec.topic].publish(rec.data)
+            self.published += 1
+        self.get_logger().info(f"replayed {self.published} messages")
+        self.finished.set_result(True)
+
+    def close(self) -> None:
+        drain(self.pubs.values(), timeout_s=2.0)
+
+
+def main(args=None) -> int:
+    from rig.runtime import spin_node
+
+    return spin_node(ReplayNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
