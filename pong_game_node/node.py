@@ -37,7 +37,7 @@ class PongGameNode(Node):
         super().__init__("pong_game")
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ("seed", 0), ("episodes", 70), ("minutes", 0.0), ("tick_s", 0.06), ("condition", "stimulus"),
-            ("mode", "lockstep"), ("lockstep_timeout_s", 2.0), ("episodes_csv", ""),
+            ("mode", "lockstep"), ("lockstep_timeout_s", 10.0), ("episodes_csv", ""),
             ("expect_subscribers", True), ("startup_settle_s", 0.5))}
         if p["mode"] not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be lockstep or realtime, got {p['mode']!r}")

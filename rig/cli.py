@@ -84,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
                           "late commands count as stay")
+    run.add_argument("--lockstep-timeout", type=_positive_float, default=10.0, metavar="S",
+                     help="LOCKSTEP: wall seconds to wait for a command before the paddle stays (default 10)")
     run.add_argument("--in-process", action="store_true",
                      help="run the same cores in this process without ROS (fast; no MCAP)")
     run.add_argument("--domain-id", type=_non_negative_int, default=None,
@@ -155,14 +157,15 @@ def cmd_run(args) -> int:
         report = run_inprocess_session(cfg, out)
     else:
         report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
-                                   progress=False if args.no_progress else None, domain_id=args.domain_id)
+                                   progress=False if args.no_progress else None, domain_id=args.domain_id,
+                                   lockstep_timeout_s=args.lockstep_timeout)
     print(summary_text(report, out))
     return 0 if report["complete"] else 2
 
 
 def cmd_analyze(args) -> int:
     from recorder.analysis import format_metrics, read_session_log
-    from recorder.plots import plot_rally_lengths
+    from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
 
     if not args.mcap.is_file():
         raise SystemExit(f"rig analyze: error: {args.mcap} is not a file")
@@ -172,9 +175,13 @@ def cmd_analyze(args) -> int:
         raise SystemExit(f"rig analyze: error: cannot read {args.mcap} as a rig MCAP log: {exc}")
     metrics = log.metrics(args.timing, args.aggregation)
     plot = args.plot or args.mcap.with_name("rally_length_from_log.png")
+    diag_plot = None
     if log.episodes:
         plot_rally_lengths(log.episodes, str(plot), timing=args.timing,
                            title=f"{args.mcap.name} ({args.timing} timing)")
+        diag_plot = plot_agent_diagnostics(log.diagnostics_per_episode, log.episodes,
+                                           str(plot.with_name(plot.stem + "_agent.png")), timing=args.timing,
+                                           title=f"{args.mcap.name}: agent diagnostics from the log")
     if args.json:
         print(json.dumps({"metrics": metrics, "message_counts": log.counts, "complete_file": log.complete_file,
                           "game_end_statistics": log.end_stats}, indent=2, default=str))
@@ -186,7 +193,7 @@ def cmd_analyze(args) -> int:
                                                 if args.aggregation == "per-minute-mean" else ""))
     print(format_metrics(metrics))
     if log.episodes:
-        print(f"plot: {plot}")
+        print(f"plot: {plot}" + (f"\nagent diagnostics (Gamma, NTE of B / C / CL): {diag_plot}" if diag_plot else ""))
     return 0
 
 

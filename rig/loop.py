@@ -44,6 +44,7 @@ class SessionResult:
     ticks: int
     refused_frames: int
     diagnostics: List[Dict[str, float]]  # one row per episode: the agent's diagnostics at its last act
+    actions: List[int]  # the agent's answer to every RALLY tick, in order (what /paddle/cmd carries)
 
 
 def build_cores(cfg: SessionConfig):
@@ -76,12 +77,14 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
     length = cfg.length
     per_episode: List[Dict[str, float]] = []
     last_diag: Dict[str, float] = {}
+    actions: List[int] = []
     gate = FeedbackGate()
     state = game.state
     while True:
         action = agent_answer(agent, gate, encoder.encode(state))
         if state.phase == Phase.RALLY:
             last_diag = agent.diagnostics()
+            actions.append(int(action))
         if length.over(game):
             break
         n_before = len(game.episodes)
@@ -90,4 +93,4 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
             per_episode.append(dict(last_diag))
             if on_episode:
                 on_episode(len(game.episodes))
-    return SessionResult(cfg, list(game.episodes), game.state.tick, encoder.refused, per_episode)
+    return SessionResult(cfg, list(game.episodes), game.state.tick, encoder.refused, per_episode, actions)

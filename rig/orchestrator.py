@@ -106,7 +106,7 @@ class _Child:
 
 
 def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_id: Optional[int] = None,
-              progress: Optional[bool] = None, lockstep_timeout_s: float = 2.0, startup_timeout_s: float = 30.0,
+              progress: Optional[bool] = None, lockstep_timeout_s: float = 10.0, startup_timeout_s: float = 30.0,
               dds_profile: Path = PROFILE, on_started=None, on_progress=None) -> GraphResult:
     """Play one session through the graph and return how it ended. Outputs land in out_dir.
 

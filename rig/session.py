@@ -19,7 +19,7 @@ from pong_game_node.node import write_episodes_csv
 from recorder.analysis import format_metrics, read_session_log
 from recorder.episodes import read_episodes_csv
 from recorder.metrics import session_metrics
-from recorder.plots import plot_rally_lengths
+from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
 from rig.loop import SessionConfig, run_session
 from rig.orchestrator import run_graph
 
@@ -68,6 +68,8 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
     if episodes:
         plot_rally_lengths(episodes, str(out_dir / "rally_length.png"),
                            title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (graph, {mode})")
+        plot_agent_diagnostics(log.diagnostics_per_episode, episodes, str(out_dir / "agent_diagnostics.png"),
+                               title=f"{cfg.agent} {cfg.agent_params or ''}, seed {cfg.seed}: from the log")
     _write_json(out_dir / "metrics.json", report)
     return report
 

@@ -1,0 +1,54 @@
+"""The CLI as a user meets it: bad arguments say what is wrong; in-process runs write their outputs."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rig(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--episodes", "0"], "must be >= 1"),
+    (["run", "--episodes", "ten"], "is not a whole number"),
+    (["run", "--minutes", "-3"], "must be > 0"),
+    (["run", "--agent", "oracle"], "invalid choice: 'oracle'"),
+    (["run", "--condition", "loud"], "invalid choice: 'loud'"),
+    (["run", "--agent", "cfl", "--horizon", "3"], "--horizon is for --agent dp"),
+    (["run", "--episodes", "3", "--minutes", "2"], "not allowed with argument"),
+    (["run", "--agent-param", "precision"], "is not KEY=VALUE"),
+    (["run", "--agent", "cfl", "--agent-param", "memroy=3", "--in-process"], "bad parameters for agent 'cfl'"),
+])
+def test_bad_arguments_get_a_clear_error(args, message):
+    r = rig(*args)
+    assert r.returncode != 0
+    assert message in r.stderr + r.stdout
+
+
+def test_analyze_refuses_a_file_that_is_not_an_mcap(tmp_path):
+    bogus = tmp_path / "notes.mcap"
+    bogus.write_text("not a log")
+    r = rig("analyze", str(bogus))
+    assert r.returncode != 0 and "cannot read" in r.stderr
+
+
+def test_in_process_run_writes_the_session_outputs(tmp_path):
+    r = rig("run", "--in-process", "--episodes", "5", "--seed", "3", "--out", str(tmp_path / "s"))
+    assert r.returncode == 0, r.stderr
+    assert "COMPLETE" in r.stdout and "window (min)" in r.stdout
+    report = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    assert report["metrics"]["episodes"] == 5 and report["via"] == "in-process"
+    assert (tmp_path / "s" / "episodes.csv").read_text().count("\n") == 6
+
+
+def test_help_explains_every_command():
+    for command in ("run", "analyze", "replay", "record", "info"):
+        r = rig(command, "--help")
+        assert r.returncode == 0 and "usage: rig" in r.stdout
+    info = rig("info")
+    assert "/paddle/cmd" in info.stdout and "geometry_msgs/msg/TwistStamped" in info.stdout
