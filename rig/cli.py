@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="any other agent parameter (repeatable)")
     run.add_argument("--condition", default="stimulus", choices=CONDITIONS,
                      help="the study's condition (default stimulus)")
+    run.add_argument("--max-amplitude-mv", type=_positive_float, default=150.0, metavar="MV",
+                     help="safety envelope: refuse any frame above this amplitude (default 150 mV)")
+    run.add_argument("--max-rate-hz", type=_positive_float, default=100.0, metavar="HZ",
+                     help="safety envelope: refuse any frame above this pulse rate (default 100 Hz)")
+    run.add_argument("--max-pulse-width-us", type=_positive_float, default=200.0, metavar="US",
+                     help="safety envelope: refuse any frame above this pulse width per phase (default 200 us)")
     run.add_argument("--out", type=Path, default=None, help="session folder (default runs/<time>-<agent>-s<seed>)")
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
@@ -142,8 +148,11 @@ def cmd_run(args) -> int:
             raise SystemExit("rig run: error: --memory is for --agent cfl")
         params["memory"] = args.memory
     episodes = args.episodes if args.episodes or args.minutes else 70
+    from stim_encoder.encoding import SafetyEnvelope
+
+    envelope = SafetyEnvelope(args.max_amplitude_mv, args.max_rate_hz, args.max_pulse_width_us)
     cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
-                        episodes=episodes, minutes=args.minutes)
+                        episodes=episodes, minutes=args.minutes, envelope=envelope)
     try:
         from agent_node.agents import make_agent
 

@@ -104,6 +104,8 @@ def summary_text(report: dict, out_dir: Path) -> str:
         lines.append(format_metrics(m))
     if report.get("log_matches_game_counters") is not None:
         lines.append(f"MCAP episode table equals the game's own counters: {report['log_matches_game_counters']}")
+    if report.get("refused_frames"):
+        lines.append(f"safety envelope refused {report['refused_frames']} frames")
     stats = report.get("game_end_statistics") or {}
     if stats:
         keys = ("timeouts", "late", "stale", "malformed", "latency_median_ms", "latency_p99_ms")
