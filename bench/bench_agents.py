@@ -141,11 +141,11 @@ def main() -> int:
         print(f"DP-{T:<3} {ms:8.2f} ms")
     print(f"\n3. peak memory per session process (ru_maxrss, MB)")
     floor = peak_memory(None, {}, 0)
-    print(f"{'imports only (floor)':<32} {floor["maxrss_mb"]:8.2f} MB")
+    print(f"{'imports only (floor)':<32} {floor['maxrss_mb']:8.2f} MB")
     for name, params, episodes in [("random", {}, 70), ("cfl", {"memory": 4}, 70), ("aif", {}, 70),
                                    ("dp", {"horizon": 2}, 70), ("dp", {"horizon": 20, "replan": "outcome"}, 70)]:
         m = peak_memory(name, params, episodes)
-        print(f"{label(name, params) + f' ({episodes} ep)':<32} {m["maxrss_mb"]:8.2f} MB   "
+        print(f"{label(name, params) + f' ({episodes} ep)':<32} {m['maxrss_mb']:8.2f} MB   "
               f"(session {m['s']:.1f} s)")
     return 0
 

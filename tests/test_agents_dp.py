@@ -133,3 +133,20 @@ def test_dp_parameter_validation():
         with pytest.raises(ValueError):
             make_agent("dp", **bad)
     assert make_agent("dp", horizon="5", replan="3").replan == 3
+
+
+@pytest.mark.parametrize("pref", ["modality", "joint"])
+def test_dp_cached_plan_equals_a_plan_from_scratch(pref):
+    from agent_node.agents.model import FactorisedB, risk_all_states
+    agent = make_agent("dp", horizon=4, pref=pref)
+    agent.reset(np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    for k in range(300):  # a wandering "game": many rows learn, C changes a few times
+        agent.act(Observation(int(rng.integers(38)), int(rng.integers(8)), int(rng.integers(8))))
+        if k % 60 == 59:
+            agent.learn("hit" if k % 120 else "miss")
+    agent.act(Observation(5, 5, 5))
+    Bb, Bp = agent.B.ball_matrix(), agent.B.paddle_matrix()
+    K = risk_all_states(agent.B, agent.prefs, Bb, Bp)
+    G, _ = dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), 4)
+    assert agent.G == pytest.approx(G, rel=1e-9, abs=1e-9)

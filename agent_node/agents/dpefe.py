@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from agent_node.agents.model import FactorisedB, dpefe_plan, risk_all_states, softmax3
+from agent_node.agents.model import FactorisedB, OneStepRisk, dpefe_plan, risk_all_states, softmax3
 from agent_node.agents.model_agent import ModelBasedAgent
 from agent_node.agents.params import as_float, as_int
 
@@ -56,11 +56,36 @@ class DpAgent(ModelBasedAgent):
         self._ticks_since_plan = 0
         self._new_rally = True
         self.plans = 0
+        # caches between plans: the normalised ball factor (only rows that learned are refreshed) and,
+        # for per-modality C, the running sums that give the risk of all state-actions in O(304 + 24)
+        self._Bb = None
+        self._Bb_version = 0
+        self._Bb_owner = None
+        self._dirty_rows = set()
+        self._notified = 0  # transitions this agent was told about since the cache was refreshed
+        self._risk = OneStepRisk(self.B, self.prefs) if self.pref == "modality" else None
+
+    def on_transition(self, s: int, u: int, s_next: int) -> None:
+        self._dirty_rows.add(s // 8)
+        self._notified += 1
+        if self._risk is not None:
+            self._risk.on_update(s, u, s_next)
 
     def plan(self) -> None:
         t0 = time.perf_counter()
-        Bb, Bp = self.B.ball_matrix(), self.B.paddle_matrix()
-        K = risk_all_states(self.B, self.prefs, Bb, Bp)
+        if self._risk is not None and (self._risk.B is not self.B or self._risk.prefs is not self.prefs):
+            self._risk = OneStepRisk(self.B, self.prefs)  # the model objects were replaced
+            self._Bb = None
+        if self._Bb is None or self._Bb_owner is not self.B or self.B.version - self._Bb_version != self._notified:
+            self._Bb = self.B.ball_matrix()  # first plan, or B was changed behind the agent's back
+        elif self._dirty_rows:
+            self.B.ball_matrix(out=self._Bb, rows=self._dirty_rows)
+        self._dirty_rows.clear()
+        self._notified = 0
+        self._Bb_version = self.B.version
+        self._Bb_owner = self.B
+        Bb, Bp = self._Bb, self.B.paddle_matrix()
+        K = self._risk.all_states() if self._risk is not None else risk_all_states(self.B, self.prefs, Bb, Bp)
         self.G, _ = dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), self.horizon,
                                self.plan_precision)
         self._planned_at = (self.B.version, self.prefs.version)

@@ -257,9 +257,14 @@ class FactorisedB:
         """P(paddle' | paddle = p, u) for every u, (3, 8)."""
         return (self.paddle[:, p, :] + self.prior / N_PADDLE_Y) / (self.paddle_n[:, p, None] + self.prior)
 
-    def ball_matrix(self) -> np.ndarray:
-        """All ball predictions, rows = previous ball state: (304, 304), row b = P(ball' | b)."""
-        return (self.ball + self.prior / N_BALL) / (self.ball_n[:, None] + self.prior)
+    def ball_matrix(self, out: np.ndarray = None, rows=None) -> np.ndarray:
+        """All ball predictions, rows = previous ball state: (304, 304), row b = P(ball' | b).
+        With `out` and `rows`, only those rows of `out` are refreshed (a planner's cache)."""
+        if out is None or rows is None:
+            return (self.ball + self.prior / N_BALL) / (self.ball_n[:, None] + self.prior)
+        rows = np.fromiter(rows, dtype=np.intp)
+        out[rows] = (self.ball[rows] + self.prior / N_BALL) / (self.ball_n[rows, None] + self.prior)
+        return out
 
     def paddle_matrix(self) -> np.ndarray:
         """(3, 8, 8), [u, p, p'] = P(p' | p, u)."""
@@ -287,7 +292,9 @@ class FactorisedB:
     @staticmethod
     def expect_next_with(Bb: np.ndarray, Bp: np.ndarray, v: np.ndarray) -> np.ndarray:
         W = Bb @ v.reshape(N_BALL, N_PADDLE_Y)  # (304, 8): [b, p']
-        return np.einsum("bq,upq->ubp", W, Bp).reshape(N_ACTIONS, N_STATES)
+        # [u, b, p] = sum_q W[b, q] Bp[u, p, q], as one (304 x 8) @ (8 x 24) product
+        R = W @ Bp.transpose(2, 0, 1).reshape(N_PADDLE_Y, N_ACTIONS * N_PADDLE_Y)  # [b, (u, p)]
+        return R.reshape(N_BALL, N_ACTIONS, N_PADDLE_Y).transpose(1, 0, 2).reshape(N_ACTIONS, N_STATES)
 
     def total_entropy(self) -> float:
         """TE(B) of the implied joint B: the sum over all 3 x 2432 columns P(s' | s, u) of their entropy.
@@ -326,6 +333,17 @@ class OneStepRisk:
         self.T_x[b] += self._lx[b2 // N_BALL_Y]
         self.T_y[b] += self._ly[b2 % N_BALL_Y]
         self.T_p[u, p] += self._lp[p2]
+
+    def all_states(self) -> np.ndarray:
+        """K[u, s] for every action and joint state, (3, 2432), from the same sums (= risk_all_states)."""
+        if self._version != self.prefs.version or self._b_version != self.B.version:
+            self.refresh()
+        B = self.B
+        z = B.ball_n + B.prior
+        kb = (B.S_ball_x + B.S_ball_y - self.T_x - self.T_y) / z - 2.0 * np.log(z)  # (304,)
+        zp = B.paddle_n + B.prior
+        kp = (B.S_paddle - self.T_p) / zp - np.log(zp)  # (3, 8)
+        return (kb[None, :, None] + kp[:, None, :]).reshape(N_ACTIONS, N_STATES)
 
     def __call__(self, s: int):
         """[G_risk(UP), G_risk(DOWN), G_risk(STAY)] as Python floats."""
