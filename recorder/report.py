@@ -1,0 +1,546 @@
+"""A sweep's folder -> figures (PNG), summary tables (CSV) and a Markdown report that embeds them.
+
+Reads what rig/sweep.py wrote (rallies.csv, diagnostics.csv, sessions.csv, failures.csv, config.json). Every
+game metric of a session comes from recorder.metrics.window_metrics on that session's rallies, so the report
+and `rig analyze` can never disagree. Timing (paper | simulated) and aggregation (per-rally | per-minute-mean)
+are named in every figure and table title. The biological groups (MCC, HCC, IS) are the box-plot statistics of
+Kagan et al. (2022), Neuron 110:3952, shipped in data/.
+
+Outputs (suffix '' for the defaults, else '-<timing>-<aggregation>'):
+    report<suffix>.md, summary<suffix>.csv, figures<suffix>/*.png
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from pong_game_node.game import Episode
+from recorder import stats
+from recorder.metrics import AGGREGATIONS, TIMINGS, window_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "data"
+METRICS = ("average_rally_length", "percent_long_rallies", "percent_aces")
+METRIC_LABEL = {"average_rally_length": "average rally length (hits)", "percent_long_rallies": "% long rallies",
+                "percent_aces": "% aces"}
+WINDOWS = ("0-5", "5-20")
+BIO_GROUPS = ("MCC", "HCC", "IS")
+CONTROL = "random"
+CITATION = ("Kagan BJ, Kitchen AC, Tran NT, et al. (2022) In vitro neurons learn and exhibit sentience when "
+            "embodied in a simulated game-world. Neuron 110(23):3952-3969")
+DEFAULT_TIMING, DEFAULT_AGGREGATION = "paper", "per-rally"
+
+
+class ReportError(ValueError):
+    """The folder is not a finished sweep (missing or malformed table)."""
+
+
+# ---------------------------------------------------------------------------------------------- loading
+
+
+def _read_csv(path: Path) -> List[dict]:
+    if not path.is_file():
+        raise ReportError(f"{path} is missing: is {path.parent} the --out folder of `rig experiment`?")
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def load_sweep(out_dir: Path) -> dict:
+    out_dir = Path(out_dir)
+    cfg_path = out_dir / "config.json"
+    if not cfg_path.is_file():
+        raise ReportError(f"{cfg_path} is missing: is {out_dir} the --out folder of `rig experiment`?")
+    config = json.loads(cfg_path.read_text())
+    tick_s = float(config["tick_s"])
+    groups = [g["name"] for g in config["groups"]]
+    sessions = _read_csv(out_dir / "sessions.csv")
+    ok = {(r["group"], int(r["seed"])) for r in sessions if r["status"] == "ok"}
+    episodes: Dict[Tuple[str, int], List[Episode]] = {k: [] for k in ok}
+    for r in _read_csv(out_dir / "rallies.csv"):
+        key = (r["group"], int(r["seed"]))
+        if key in episodes:
+            st, et = int(r["start_tick"]), int(r["end_tick"])
+            # times rebuilt from ticks exactly as the game computes them (tick * tick_s)
+            episodes[key].append(Episode(int(r["episode"]), st, et, st * tick_s, et * tick_s, int(r["hits"])))
+    diags = defaultdict(list)
+    for r in _read_csv(out_dir / "diagnostics.csv"):
+        diags[(r["group"], int(r["seed"]))].append({k: float(v) for k, v in r.items() if k not in ("group", "seed")})
+    failures = _read_csv(out_dir / "failures.csv") if (out_dir / "failures.csv").is_file() else []
+    return {"config": config, "groups": groups, "sessions": sessions, "episodes": episodes, "diagnostics": diags,
+            "failures": failures}
+
+
+def session_window_metrics(sweep: dict, timing: str, aggregation: str) -> Dict[str, Dict[str, Dict[str, list]]]:
+    """group -> metric -> window -> values, one per OK session in seed order (NaN: no rally in the window)."""
+    out: Dict[str, Dict[str, Dict[str, list]]] = {}
+    for g in sweep["groups"]:
+        seeds = sorted(s for (gg, s) in sweep["episodes"] if gg == g)
+        per = {m: {w: [] for w in WINDOWS} for m in METRICS}
+        for s in seeds:
+            wm = window_metrics(sweep["episodes"][(g, s)], timing=timing, aggregation=aggregation)
+            for m in METRICS:
+                for w in WINDOWS:
+                    per[m][w].append(wm[w][m])
+        out[g] = per
+    return out
+
+
+def per_minute_series(episodes: Sequence[Episode], timing: str, metric: str = "average_rally_length",
+                      minutes: int = 20) -> List[float]:
+    """The metric over the rallies starting in each whole minute 0..minutes-1 (NaN: no rally that minute)."""
+    from recorder.metrics import rally_scores, start_minutes
+
+    starts = start_minutes(episodes, timing)
+    buckets: Dict[int, List[int]] = defaultdict(list)
+    for m, e in zip(starts, episodes):
+        if 0 <= m < minutes:
+            buckets[int(math.floor(m))].append(e.hits)
+    return [rally_scores(buckets[i])[metric] if buckets.get(i) else math.nan for i in range(minutes)]
+
+
+def load_bio() -> Tuple[Dict[Tuple[str, str, str], dict], Dict[Tuple[str, str], dict]]:
+    box, means = {}, {}
+    with open(DATA / "kagan2022_box_summary.csv", newline="") as f:
+        for r in csv.DictReader(f):
+            box[(r["group"], r["window_min"], r["metric"])] = {k: float(r[k]) for k in
+                                                               ("min", "lower", "median", "mean", "upper", "max")}
+    with open(DATA / "kagan2022_group_means.csv", newline="") as f:
+        for r in csv.DictReader(f):
+            means[(r["group"], r["window_min"])] = {m: float(r[m]) for m in METRICS}
+    return box, means
+
+
+# ---------------------------------------------------------------------------------------------- summary
+
+
+def summarise(per: Dict[str, Dict[str, Dict[str, list]]], n_sessions: Dict[str, int]) -> List[dict]:
+    """One row per (group, metric): mean +- SEM per window, Wilcoxon of the change (Holm over groups within the
+    metric), Mann-Whitney of 5-20 vs random (Holm over the non-random groups within the metric), relative
+    change with its zero-baseline count."""
+    rows = []
+    for m in METRICS:
+        block = []
+        for g, v in per.items():
+            a, b = v[m]["0-5"], v[m]["5-20"]
+            w = stats.wilcoxon_paired(a, b)
+            rc = stats.relative_change(a, b)
+            row = {"group": g, "metric": m, "n_sessions": n_sessions.get(g, 0), "n_pairs": w.n,
+                   "n_missing_pairs": w.n_missing,
+                   "mean_0_5": stats.mean(a), "sem_0_5": stats.sem(a),
+                   "mean_5_20": stats.mean(b), "sem_5_20": stats.sem(b),
+                   "wilcoxon_W": w.statistic, "wilcoxon_p": w.p, "wilcoxon_r": w.r, "n_zero_diff": w.n_zero,
+                   "relchange_pct": rc.ratio_of_means, "relchange_ci_low": rc.ci_low,
+                   "relchange_ci_high": rc.ci_high, "n_zero_baseline": rc.n_zero_baseline,
+                   "relchange_paper_rule_pct": rc.paper_rule}
+            if g != CONTROL and CONTROL in per:
+                t = stats.mann_whitney(b, per[CONTROL][m]["5-20"])
+                row.update(mwu_U=t.u, mwu_p=t.p, mwu_r=t.r)
+            else:
+                row.update(mwu_U=math.nan, mwu_p=math.nan, mwu_r=math.nan)
+            block.append(row)
+        for key in ("wilcoxon_p", "mwu_p"):
+            adj = stats.holm([r[key] for r in block])
+            for r, p in zip(block, adj):
+                r[key + "_holm"] = p
+        rows.extend(block)
+    return rows
+
+
+SUMMARY_COLUMNS = ("group", "metric", "n_sessions", "n_pairs", "n_missing_pairs", "mean_0_5", "sem_0_5",
+                   "mean_5_20", "sem_5_20", "wilcoxon_W", "wilcoxon_p", "wilcoxon_p_holm", "wilcoxon_r",
+                   "n_zero_diff", "mwu_U", "mwu_p", "mwu_p_holm", "mwu_r", "relchange_pct", "relchange_ci_low",
+                   "relchange_ci_high", "n_zero_baseline", "relchange_paper_rule_pct")
+
+
+# ---------------------------------------------------------------------------------------------- figures
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _label(timing: str, aggregation: str) -> str:
+    t = "paper timing (episode i at i*20/N min)" if timing == "paper" else "simulated timing"
+    a = "per-rally" if aggregation == "per-rally" else "per-minute-mean (the paper's aggregation)"
+    return f"{a}, {t}"
+
+
+def fig_boxes(per, box, metric: str, path: Path, label: str) -> None:
+    plt = _plt()
+    groups = list(per)
+    fig, ax = plt.subplots(figsize=(max(8, 0.9 * (len(groups) + 3)), 4.5))
+    pos, ticks, names = 0.0, [], []
+    colours = {"0-5": "#9ecae1", "5-20": "#3182bd"}
+    for g in groups:
+        for j, w in enumerate(WINDOWS):
+            vals = [v for v in per[g][metric][w] if math.isfinite(v)]
+            if vals:
+                bp = ax.boxplot([vals], positions=[pos + 0.4 * j], widths=0.35, patch_artist=True,
+                                showfliers=True, flierprops={"markersize": 2})
+                bp["boxes"][0].set_facecolor(colours[w])
+        ticks.append(pos + 0.2)
+        names.append(g)
+        pos += 1.0
+    for g in BIO_GROUPS:
+        for j, w in enumerate(WINDOWS):
+            s = box.get((g, w, metric))
+            if s:
+                bx = ax.bxp([{"whislo": s["min"], "q1": s["lower"], "med": s["median"], "q3": s["upper"],
+                              "whishi": s["max"], "mean": s["mean"], "label": g}], positions=[pos + 0.4 * j],
+                            widths=0.35, patch_artist=True, showmeans=True, showfliers=False)
+                bx["boxes"][0].set_facecolor(colours[w])
+                bx["boxes"][0].set_hatch("//")
+        ticks.append(pos + 0.2)
+        names.append(f"{g}\n(data)")
+        pos += 1.0
+    ax.axvline(len(groups) - 0.3, color="grey", lw=0.8, ls=":")
+    ax.set_xticks(ticks)
+    ax.set_xticklabels(names, rotation=45, ha="right", fontsize=8)
+    ax.set_ylabel(METRIC_LABEL[metric])
+    from matplotlib.patches import Patch
+
+    ax.legend(handles=[Patch(facecolor=colours[w], label=f"minutes {w}") for w in WINDOWS] +
+              [Patch(facecolor="white", hatch="//", edgecolor="k", label="Kagan et al. 2022 (digitised)")],
+              fontsize=7, loc="upper left")
+    ax.set_title(f"{METRIC_LABEL[metric]}: minutes 0-5 vs 5-20 per group\n{label}; hatched: biological data "
+                 f"(aggregation as in the source figure)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_relative(rows: List[dict], path: Path, label: str) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, m in zip(axes, METRICS):
+        rr = [r for r in rows if r["metric"] == m]
+        x = np.arange(len(rr))
+        y = np.array([r["relchange_pct"] for r in rr], dtype=float)
+        lo = np.array([r["relchange_ci_low"] for r in rr], dtype=float)
+        hi = np.array([r["relchange_ci_high"] for r in rr], dtype=float)
+        ax.bar(x, np.nan_to_num(y), color="#3182bd", alpha=0.8, label="ratio of group means (all sessions)")
+        ax.errorbar(x, y, yerr=[np.nan_to_num(y - lo), np.nan_to_num(hi - y)], fmt="none", ecolor="k", capsize=2,
+                    lw=0.8)
+        ax.scatter(x, [r["relchange_paper_rule_pct"] for r in rr], marker="x", color="#d62728", zorder=3,
+                   label="paper's rule (drops zero baselines)")
+        for xi, r in zip(x, rr):
+            if r["n_zero_baseline"]:
+                ax.annotate(f"{r['n_zero_baseline']}z", (xi, 0), fontsize=6, ha="center", va="top")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_xticks(x)
+        ax.set_xticklabels([r["group"] for r in rr], rotation=60, ha="right", fontsize=7)
+        ax.set_ylabel("relative change 5-20 vs 0-5 (%)")
+        ax.set_title(METRIC_LABEL[m] + (" (a fall is better)" if m == "percent_aces" else ""), fontsize=9)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"Relative change per group, 100 (mean 5-20 - mean 0-5) / mean 0-5 with bootstrap 95% CI; "
+                 f"'kz' = k sessions with a zero baseline (kept)\n{label}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def regression_rows(sweep: dict, timing: str) -> Dict[str, dict]:
+    """group -> per-minute average rally length of every session, pooled OLS over (session, minute) points."""
+    out = {}
+    for g in sweep["groups"]:
+        xs, ys, series = [], [], []
+        for (gg, s), eps in sorted(sweep["episodes"].items()):
+            if gg != g:
+                continue
+            ser = per_minute_series(eps, timing)
+            series.append(ser)
+            for i, v in enumerate(ser):
+                if math.isfinite(v):
+                    xs.append(i + 0.5)
+                    ys.append(v)
+        out[g] = {"fit": stats.ols(xs, ys), "series": series}
+    return out
+
+
+def fig_regression(reg: Dict[str, dict], path: Path, timing: str) -> None:
+    plt = _plt()
+    n = len(reg)
+    cols = min(4, n)
+    rows_ = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows_, cols, figsize=(3.6 * cols, 2.8 * rows_), squeeze=False, sharey=True)
+    x0 = np.linspace(0, 20, 50)
+    for ax, (g, d) in zip(axes.flat, reg.items()):
+        arr = np.array(d["series"], dtype=float) if d["series"] else np.full((0, 20), np.nan)
+        with np.errstate(invalid="ignore"):
+            mins = np.arange(20) + 0.5
+            if arr.size:
+                import warnings
+
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    ax.plot(mins, np.nanmean(arr, axis=0), "o", ms=3, color="#3182bd",
+                            label="mean over sessions")
+        fit = d["fit"]
+        yhat, lo, hi = fit["band"](x0)
+        ax.plot(x0, yhat, color="#d62728", lw=1)
+        ax.fill_between(x0, lo, hi, color="#d62728", alpha=0.2, lw=0)
+        ax.set_title(f"{g}: slope {fit['slope']:+.4f}/min, p={fit['p']:.2g}", fontsize=8)
+        ax.set_xlim(0, 20)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("minute")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("avg rally length")
+    fig.suptitle("Average rally length per minute (rallies starting in that minute), OLS over all (session, minute) "
+                 f"points with 95% confidence band; {'paper' if timing == 'paper' else 'simulated'} timing",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _episode_curves(sweep: dict, group: str, key: str):
+    """Mean and SEM over sessions of a diagnostics column per episode index."""
+    series = [[d[key] for d in rows] for (g, s), rows in sorted(sweep["diagnostics"].items()) if g == group]
+    if not series:
+        return None
+    n = max(len(s) for s in series)
+    arr = np.full((len(series), n), np.nan)
+    for i, s in enumerate(series):
+        arr[i, :len(s)] = s
+    m = np.array([stats.mean(arr[:, j]) for j in range(n)])
+    e = np.array([stats.sem(arr[:, j]) for j in range(n)])
+    if not np.isfinite(m).any():
+        return None
+    return np.arange(n), m, e
+
+
+def fig_gamma(sweep: dict, path: Path) -> bool:
+    plt = _plt()
+    cfl = [g for g in sweep["groups"] if g.startswith("CFL-")]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    drawn = False
+    for g in cfl:
+        c = _episode_curves(sweep, g, "gamma")
+        if c is None:
+            continue
+        x, m, e = c
+        pos = m > 0  # a log axis cannot show 0: episodes whose mean Gamma is 0 are left out of the line
+        ax.plot(x[pos], m[pos], lw=1, label=g)
+        ax.fill_between(x[pos], np.clip((m - e)[pos], 1e-6, None), (m + e)[pos], alpha=0.15, lw=0)
+        drawn = True
+    ax.set_yscale("log")
+    ax.set_xlabel("episode (rally) of the session")
+    ax.set_ylabel("Gamma (risk), mean +- SEM over sessions")
+    ax.set_title("CFL groups: Gamma at the last act of each rally (log scale; means of 0 not drawn)", fontsize=9)
+    if drawn:
+        ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drawn
+
+
+def fig_nte(sweep: dict, path: Path) -> bool:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    drawn = False
+    model_groups = [g for g in ("DP-5", "AIF-1") if g in sweep["groups"]]
+    for ax, key, groups, title in ((axes[0], "nte_b", model_groups, "NTE of B (transition model)"),
+                                   (axes[1], "nte_c", model_groups, "NTE of C (preferences)"),
+                                   (axes[2], "nte_cl", [g for g in sweep["groups"] if g.startswith("CFL-")],
+                                    "NTE of CL (CFL state-action mapping)")):
+        for g in groups:
+            c = _episode_curves(sweep, g, key)
+            if c is None:
+                continue
+            x, m, e = c
+            ax.plot(x, m, lw=1, label=g)
+            ax.fill_between(x, m - e, m + e, alpha=0.15, lw=0)
+            drawn = True
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("episode (rally) of the session")
+        ax.set_ylabel("NTE = TE / max TE of the session")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.suptitle("Normalised total entropy at the last act of each rally, mean +- SEM over sessions", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drawn
+
+
+# ---------------------------------------------------------------------------------------------- report
+
+
+def _fmt(v, spec=".3f") -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def _p(v) -> str:
+    if v is None or not math.isfinite(v):
+        return "n/a"
+    return f"{v:.2e}" if v < 1e-3 else f"{v:.3f}"
+
+
+def summary_markdown(rows: List[dict], metric: str) -> str:
+    head = ("| group | N (pairs) | 0-5 mean +- SEM | 5-20 mean +- SEM | Wilcoxon p (Holm) | r | "
+            "vs random: MWU p (Holm) | r | rel. change % [95% CI] | zero baselines |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        if r["metric"] != metric:
+            continue
+        lines.append(
+            f"| {r['group']} | {r['n_sessions']} ({r['n_pairs']}) | {_fmt(r['mean_0_5'])} +- {_fmt(r['sem_0_5'])} | "
+            f"{_fmt(r['mean_5_20'])} +- {_fmt(r['sem_5_20'])} | {_p(r['wilcoxon_p'])} ({_p(r['wilcoxon_p_holm'])}) | "
+            f"{_fmt(r['wilcoxon_r'], '+.2f')} | {_p(r['mwu_p'])} ({_p(r['mwu_p_holm'])}) | {_fmt(r['mwu_r'], '+.2f')} | "
+            f"{_fmt(r['relchange_pct'], '+.1f')} [{_fmt(r['relchange_ci_low'], '+.1f')}, "
+            f"{_fmt(r['relchange_ci_high'], '+.1f')}] | {r['n_zero_baseline']} |")
+    return "\n".join(lines)
+
+
+def claims(rows: List[dict], per) -> List[str]:
+    """The paper's three claims, answered from the numbers (average rally length, the report's aggregation)."""
+    get = {(r["group"], r["metric"]): r for r in rows}
+    out = []
+
+    def verdict(r):
+        if r is None or not math.isfinite(r["wilcoxon_p_holm"]):
+            return "no test possible"
+        sig = r["wilcoxon_p_holm"] < 0.05
+        direction = "rises" if r["mean_5_20"] > r["mean_0_5"] else "falls"
+        return (f"{direction} from {r['mean_0_5']:.3f} to {r['mean_5_20']:.3f} (Wilcoxon Holm p = "
+                f"{_p(r['wilcoxon_p_holm'])}, r = {r['wilcoxon_r']:+.2f}; "
+                f"{'significant' if sig else 'not significant'} at 0.05)")
+
+    cfl = sorted((int(g.split("-")[1]), g) for g in per if g.startswith("CFL-"))
+    if len(cfl) >= 2:
+        xs, ys = [], []
+        for t, g in cfl:
+            vals = per[g]["average_rally_length"]["5-20"]
+            xs += [t] * len(vals)
+            ys += vals
+        sp = stats.spearman(xs, ys)
+        means = ", ".join(f"{g} {stats.mean(per[g]['average_rally_length']['5-20']):.3f}" for _, g in cfl)
+        out.append(f"**Does longer CFL memory help?** Average rally length in minutes 5-20: {means}. Spearman "
+                   f"rho (memory T vs session value, n = {sp['n']}) = {_fmt(sp['rho'], '+.3f')}, p = {_p(sp['p'])}.")
+    dp = [g for g in per if g.startswith("DP-")]
+    if dp:
+        out.append("**Do DP agents improve?** " + "; ".join(
+            f"{g}: average rally length {verdict(get.get((g, 'average_rally_length')))}" for g in dp) + ".")
+    if "AIF-1" in per:
+        r = get.get(("AIF-1", "average_rally_length"))
+        vs = (f" Against random in minutes 5-20: Mann-Whitney Holm p = {_p(r['mwu_p_holm'])}, r = "
+              f"{_fmt(r['mwu_r'], '+.2f')}." if r and math.isfinite(r.get("mwu_p", math.nan)) else "")
+        out.append(f"**Does AIF-1 learn?** Average rally length {verdict(r)}.{vs}")
+    if CONTROL in per:
+        out.append(f"**Control:** random: average rally length {verdict(get.get((CONTROL, 'average_rally_length')))}"
+                   f"; its relative change under the paper's zero-dropping rule is "
+                   f"{_fmt(get[(CONTROL, 'average_rally_length')]['relchange_paper_rule_pct'], '+.1f')} % versus "
+                   f"{_fmt(get[(CONTROL, 'average_rally_length')]['relchange_pct'], '+.1f')} % as a ratio of means.")
+    return out
+
+
+def write_report(out_dir: Path, timing: str = DEFAULT_TIMING, aggregation: str = DEFAULT_AGGREGATION) -> Path:
+    if timing not in TIMINGS:
+        raise ReportError(f"timing must be one of {TIMINGS}, got {timing!r}")
+    if aggregation not in AGGREGATIONS:
+        raise ReportError(f"aggregation must be one of {AGGREGATIONS}, got {aggregation!r}")
+    out_dir = Path(out_dir)
+    sweep = load_sweep(out_dir)
+    suffix = "" if (timing, aggregation) == (DEFAULT_TIMING, DEFAULT_AGGREGATION) else f"-{timing}-{aggregation}"
+    fig_dir = out_dir / f"figures{suffix}"
+    fig_dir.mkdir(exist_ok=True)
+    label = _label(timing, aggregation)
+    per = session_window_metrics(sweep, timing, aggregation)
+    n_ok = defaultdict(int)
+    for (g, _s) in sweep["episodes"]:
+        n_ok[g] += 1
+    rows = summarise(per, n_ok)
+    with open(out_dir / f"summary{suffix}.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(SUMMARY_COLUMNS), extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    box, _means = load_bio()
+    figs = {}
+    for m in METRICS:
+        p = fig_dir / f"box_{m}.png"
+        fig_boxes(per, box, m, p, label)
+        figs[f"box_{m}"] = p
+    fig_relative(rows, fig_dir / "relative_change.png", label)
+    figs["relative"] = fig_dir / "relative_change.png"
+    reg = regression_rows(sweep, timing)
+    fig_regression(reg, fig_dir / "per_minute_regression.png", timing)
+    figs["regression"] = fig_dir / "per_minute_regression.png"
+    has_gamma = fig_gamma(sweep, fig_dir / "gamma.png")
+    has_nte = fig_nte(sweep, fig_dir / "nte.png")
+
+    # the other timing, for the headline metric: with 70 episodes the two clocks disagree (a session that hits
+    # more lasts longer in simulated time), so the reader sees both
+    other = "simulated" if timing == "paper" else "paper"
+    per_other = session_window_metrics(sweep, other, aggregation)
+    rows_other = summarise(per_other, n_ok)
+
+    cfg = sweep["config"]
+    rel = lambda p: p.relative_to(out_dir).as_posix()  # noqa: E731
+    n_fail = len(sweep["failures"])
+    lines = [
+        f"# DishBrain Pong: the paper's experiment in silico ({label})",
+        "",
+        f"Groups: {', '.join(sweep['groups'])}. Seeds: {len(cfg['seeds'])} ({cfg['seeds'][0]}..{cfg['seeds'][-1]}) per "
+        f"group. Session length: " + (f"{cfg['episodes']} episodes" if cfg.get("episodes") else
+                                      f"{cfg['minutes']} simulated minutes") +
+        f". Condition: {cfg['condition']}. Path: {cfg['via']}. Code: git {(cfg.get('git') or {}).get('commit')}, "
+        f"simulation fingerprint {cfg['source_fingerprint'][:12]}. Reproduce: `{cfg.get('reproduce')}`.",
+        "",
+        f"Sessions OK: {sum(n_ok.values())}; failed: {n_fail}" + (" (see failures.csv)" if n_fail else "") + ".",
+        "",
+        f"**Aggregation: {aggregation}.** **Timing: {timing}** "
+        + ("(the paper's: episode i of N is stamped at i*20/N minutes)." if timing == "paper"
+           else "(each rally's simulated start; rallies after minute 20 are in neither window)."),
+        "Windows: a rally belongs to the window its start falls in (0-5 or 5-20 minutes).",
+        "",
+        "## Claims of the paper, from these numbers",
+        "",
+        *[f"- {c}" for c in claims(rows, per)],
+        "",
+        "## Summary tables",
+        "",
+        f"Mean +- SEM over sessions; Wilcoxon signed-rank of the paired change 0-5 -> 5-20 (zero differences "
+        f"dropped, r = matched-pairs rank-biserial); Mann-Whitney U of minutes 5-20 against random (r = rank-biserial, "
+        f"+ = above random); Holm correction across the groups of each table; relative change = ratio of group "
+        f"means with a bootstrap 95% CI, no session dropped (zero baselines counted). {label}.",
+        "",
+    ]
+    for m in METRICS:
+        lines += [f"### {METRIC_LABEL[m]} ({label})", "", summary_markdown(rows, m), ""]
+    lines += [f"### average rally length, {other} timing ({_label(other, aggregation)}) for comparison", "",
+              summary_markdown(rows_other, "average_rally_length"), "",
+              "## Figures", ""]
+    for m in METRICS:
+        lines += [f"![{METRIC_LABEL[m]}]({rel(figs['box_' + m])})", ""]
+    lines += [f"![relative change]({rel(figs['relative'])})", "",
+              f"![per-minute regression]({rel(figs['regression'])})", "",
+              "Regression: each point of the fit is one session's minute; points within a session are not "
+              "independent, so the band is narrower than a mixed model's would be.", ""]
+    lines += ([f"![Gamma]({rel(fig_dir / 'gamma.png')})", ""] if has_gamma else
+              ["Gamma: no CFL group in this sweep.", ""])
+    lines += ([f"![NTE]({rel(fig_dir / 'nte.png')})", ""] if has_nte else
+              ["NTE: no DP-5, AIF-1 or CFL group in this sweep.", ""])
+    lines += ["## Data", "",
+              f"Biological groups (MCC, HCC, IS): box-plot statistics digitised from {CITATION} "
+              f"(data/kagan2022_box_summary.csv; whether the box edges are quartiles or 10th/90th percentiles is not "
+              f"confirmed; no per-session n). They are drawn beside the simulated groups and are not tested against "
+              f"them.", ""]
+    report = out_dir / f"report{suffix}.md"
+    report.write_text("\n".join(lines) + "\n")
+    return report

@@ -1,0 +1,207 @@
+"""Statistics of the experiment: pure functions on plain sequences (NaN = no value), no file formats.
+
+    sem                      standard error of the mean (ddof = 1)
+    wilcoxon_paired          the paired test of a change (Wilcoxon signed-rank) + matched-pairs rank-biserial r
+    mann_whitney             two independent groups (Mann-Whitney U) + rank-biserial r
+    holm                     Holm's step-down correction of a family of p-values
+    relative_change          relative improvement with an explicit zero-baseline rule (no session dropped)
+    ols                      least squares line with its 95 % confidence band
+    spearman                 rank correlation (e.g. CFL memory vs performance)
+
+Choices (docs/experiment.md): pairs with a NaN on either side are left out and counted (a session whose window
+holds no rally has no value); the Wilcoxon test drops zero differences (Wilcoxon's own rule, zero_method='wilcox'),
+and r is computed on the same non-zero differences, so p and r describe the same data.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+
+def _finite(x: Sequence[float]) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    return a[np.isfinite(a)]
+
+
+def mean(x: Sequence[float]) -> float:
+    a = _finite(x)
+    return float(a.mean()) if a.size else math.nan
+
+
+def sem(x: Sequence[float]) -> float:
+    """sd (n - 1) / sqrt(n) over the finite values; NaN with fewer than 2."""
+    a = _finite(x)
+    if a.size < 2:
+        return math.nan
+    return float(a.std(ddof=1) / math.sqrt(a.size))
+
+
+def _pairs(before: Sequence[float], after: Sequence[float]):
+    b, a = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+    if b.shape != a.shape:
+        raise ValueError(f"paired samples must have the same length, got {b.size} and {a.size}")
+    ok = np.isfinite(b) & np.isfinite(a)
+    return b[ok], a[ok], int((~ok).sum())
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    n: int            # complete pairs
+    n_missing: int    # pairs left out because one side is NaN
+    n_zero: int       # zero differences (dropped by the test, Wilcoxon's rule)
+    median_diff: float
+    statistic: float  # W = min(T+, T-)
+    p: float
+    r: float          # matched-pairs rank-biserial (T+ - T-) / (T+ + T-): +1 = every pair increased
+
+
+def wilcoxon_paired(before: Sequence[float], after: Sequence[float]) -> PairedTest:
+    from scipy import stats
+
+    b, a, missing = _pairs(before, after)
+    d = a - b
+    nz = d[d != 0]
+    med = float(np.median(d)) if d.size else math.nan
+    if nz.size == 0:
+        return PairedTest(int(d.size), missing, int(d.size), med, math.nan, math.nan, math.nan)
+    ranks = stats.rankdata(np.abs(nz))
+    t_plus, t_minus = float(ranks[nz > 0].sum()), float(ranks[nz < 0].sum())
+    res = stats.wilcoxon(nz, zero_method="wilcox", alternative="two-sided")
+    return PairedTest(int(d.size), missing, int(d.size - nz.size), med, float(res.statistic), float(res.pvalue),
+                      (t_plus - t_minus) / (t_plus + t_minus))
+
+
+@dataclass(frozen=True)
+class TwoSampleTest:
+    n_x: int
+    n_y: int
+    u: float   # U of x
+    p: float
+    r: float   # rank-biserial 2 U / (n_x n_y) - 1: +1 = every x above every y
+
+
+def mann_whitney(x: Sequence[float], y: Sequence[float]) -> TwoSampleTest:
+    from scipy import stats
+
+    a, b = _finite(x), _finite(y)
+    if a.size == 0 or b.size == 0:
+        return TwoSampleTest(int(a.size), int(b.size), math.nan, math.nan, math.nan)
+    if np.all(np.concatenate([a, b]) == a[0]):  # all tied: no evidence either way, and scipy's z is 0/0
+        return TwoSampleTest(int(a.size), int(b.size), a.size * b.size / 2, 1.0, 0.0)
+    res = stats.mannwhitneyu(a, b, alternative="two-sided", method="auto")
+    u = float(res.statistic)
+    return TwoSampleTest(int(a.size), int(b.size), u, float(res.pvalue), 2 * u / (a.size * b.size) - 1)
+
+
+def holm(pvalues: Sequence[float]) -> List[float]:
+    """Holm step-down adjusted p-values (family = the finite ones; NaN stays NaN):
+    p_(i) sorted ascending, adj_(i) = max_{j <= i} min(1, (m - j + 1) p_(j))."""
+    p = np.asarray(pvalues, dtype=float)
+    out = np.full(p.shape, math.nan)
+    idx = np.where(np.isfinite(p))[0]
+    m = idx.size
+    running = 0.0
+    for rank, i in enumerate(idx[np.argsort(p[idx], kind="stable")]):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out.tolist()
+
+
+@dataclass(frozen=True)
+class RelativeChange:
+    """Relative change (after - before) / before in %, per group, with nothing dropped silently.
+
+    ratio_of_means  100 (mean(after) - mean(before)) / mean(before) over ALL complete pairs: the headline. It is
+                    undefined only if the group's mean baseline is 0 (then NaN, said so).
+    ci_low/ci_high  bootstrap 95 % interval of ratio_of_means (sessions resampled, seeded, 2000 resamples).
+    per_session     100 (a - b) / b per session; NaN where b = 0 (a zero baseline has no relative change).
+    n_zero_baseline sessions with b = 0: kept in ratio_of_means, absent from per_session's mean.
+    paper_rule      the mean of per_session over the sessions with b != 0, i.e. the authors' rule that drops
+                    zero baselines; reported only to show its bias (a random agent gains under it).
+    """
+    n: int
+    n_missing: int
+    n_zero_baseline: int
+    ratio_of_means: float
+    ci_low: float
+    ci_high: float
+    paper_rule: float
+    per_session: List[float]
+
+
+def relative_change(before: Sequence[float], after: Sequence[float], n_boot: int = 2000,
+                    seed: int = 0) -> RelativeChange:
+    b_all, a_all = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+    b, a, missing = _pairs(b_all, a_all)
+    per = [100.0 * (y - x) / x if x != 0 else math.nan for x, y in zip(b, a)]
+    zero = int(np.sum(b == 0))
+
+    def rom(bb, aa):
+        mb = bb.mean()
+        return 100.0 * (aa.mean() - mb) / mb if mb != 0 else math.nan
+
+    if b.size == 0:
+        return RelativeChange(0, missing, 0, math.nan, math.nan, math.nan, math.nan, [])
+    point = rom(b, a)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, b.size, size=(n_boot, b.size))
+    mb, ma = b[idx].mean(axis=1), a[idx].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boot = 100.0 * (ma - mb) / mb
+    boot = boot[np.isfinite(boot)]
+    lo, hi = (np.percentile(boot, [2.5, 97.5]) if boot.size and b.size > 1 else (math.nan, math.nan))
+    kept = [v for v in per if math.isfinite(v)]
+    return RelativeChange(int(b.size), missing, zero, float(point), float(lo), float(hi),
+                          float(np.mean(kept)) if kept else math.nan, per)
+
+
+def ols(x: Sequence[float], y: Sequence[float]) -> Dict[str, object]:
+    """y = a + b x by least squares over the finite pairs, with the 95 % confidence band of the mean line:
+    yhat(x0) +- t_{n-2, 0.975} s sqrt(1/n + (x0 - xbar)^2 / Sxx). Returns slope, intercept, slope_se, p, r2, n
+    and band(x0) -> (yhat, lower, upper)."""
+    from scipy import stats
+
+    xa, ya = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(xa) & np.isfinite(ya)
+    xa, ya = xa[ok], ya[ok]
+    n = xa.size
+    nan_band = (lambda x0: tuple(np.full(np.shape(x0), math.nan) for _ in range(3)))
+    if n < 3 or np.all(xa == xa[0]):
+        return {"n": int(n), "slope": math.nan, "intercept": math.nan, "slope_se": math.nan, "p": math.nan,
+                "r2": math.nan, "band": nan_band}
+    xbar, ybar = xa.mean(), ya.mean()
+    sxx = float(np.sum((xa - xbar) ** 2))
+    slope = float(np.sum((xa - xbar) * (ya - ybar)) / sxx)
+    intercept = float(ybar - slope * xbar)
+    resid = ya - (intercept + slope * xa)
+    s2 = float(np.sum(resid ** 2) / (n - 2))
+    se = math.sqrt(s2 / sxx)
+    tcrit = float(stats.t.ppf(0.975, n - 2))
+    syy = float(np.sum((ya - ybar) ** 2))
+    if se > 0:
+        p = float(2 * stats.t.sf(abs(slope / se), n - 2))
+    else:
+        p = 0.0 if slope != 0 else 1.0
+
+    def band(x0):
+        x0 = np.asarray(x0, dtype=float)
+        yhat = intercept + slope * x0
+        half = tcrit * math.sqrt(s2) * np.sqrt(1.0 / n + (x0 - xbar) ** 2 / sxx)
+        return yhat, yhat - half, yhat + half
+
+    return {"n": int(n), "slope": slope, "intercept": intercept, "slope_se": se, "p": p,
+            "r2": 1 - float(np.sum(resid ** 2)) / syy if syy > 0 else math.nan, "band": band}
+
+
+def spearman(x: Sequence[float], y: Sequence[float]) -> Dict[str, float]:
+    from scipy import stats
+
+    xa, ya = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(xa) & np.isfinite(ya)
+    if ok.sum() < 3 or np.all(xa[ok] == xa[ok][0]) or np.all(ya[ok] == ya[ok][0]):
+        return {"n": int(ok.sum()), "rho": math.nan, "p": math.nan}
+    res = stats.spearmanr(xa[ok], ya[ok])
+    return {"n": int(ok.sum()), "rho": float(res.statistic), "p": float(res.pvalue)}

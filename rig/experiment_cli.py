@@ -1,0 +1,164 @@
+"""`rig experiment` (the paper's sweep) and `rig report` (its figures, tables and Markdown report).
+
+Wired into rig/cli.py with two lines: `add_parsers(sub)` in build_parser and the two commands in main's table.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+EXPERIMENT_HELP = """\
+Run every group of the paper (random = the IS control, AIF-1, DP-2/5/10/20, CFL-1/2/3/4/8/16/32) for many
+seeds, in-process on all local cores (or on a Dask cluster), and write tidy tables to --out:
+    rallies.csv      one row per rally of every session (group, seed, episode, start/end in simulated minutes,
+                     paper_start_min, hits, ace, long)
+    diagnostics.csv  one row per rally: the agent's Gamma, TE and NTE of B / C / CL at its last act
+    sessions.csv     one row per session (status, hits, ticks, wall time)
+    failures.csv     one row per failed session (group, seed, config, error); the sweep goes on without it
+    config.json      everything needed to reproduce the run (versions, git commit, source fingerprint)
+Sessions are cached under --out/cache: an interrupted sweep resumes where it stopped, a finished one
+re-writes its tables at once. Then: `rig report DIR`.
+"""
+
+REPORT_HELP = """\
+Read a sweep's folder and write figures (PNG), summary.csv and report.md: box plots of the three metrics in
+minutes 0-5 vs 5-20 beside the biological MCC / HCC / IS groups (Kagan et al. 2022), relative change per group,
+the per-minute regression, Gamma (CFL) and NTE of B, C (DP-5, AIF-1) and CL (CFL), and the summary table
+(mean +- SEM, Wilcoxon signed-rank of the change, Mann-Whitney vs random with Holm correction, N).
+Non-default --timing / --aggregation write report-<timing>-<aggregation>.md beside the default one.
+"""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    return v
+
+
+def _groups(text: str):
+    from rig.sweep import SweepError, parse_groups
+
+    try:
+        return parse_groups(text)
+    except SweepError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_parsers(sub) -> None:
+    from recorder.metrics import AGGREGATIONS, TIMINGS
+    from rig.sweep import PRESETS, VIAS
+    from stim_encoder.encoding import CONDITIONS
+
+    ex = sub.add_parser("experiment", help="run the paper's sweep of groups x seeds (cached, parallel)",
+                        description=EXPERIMENT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ex.add_argument("--out", type=Path, required=True, help="output folder (reused: cached sessions are kept)")
+    ex.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                    help="paper: 13 groups x 100 seeds x 70 episodes (default); quick: 10 seeds")
+    ex.add_argument("--groups", type=_groups, default=None, metavar="G1,G2,...",
+                    help="comma-separated groups instead of the preset's, e.g. random,CFL-4,DP-5")
+    ex.add_argument("--seeds", type=_positive_int, default=None, metavar="N", help="seeds per group (preset's by default)")
+    ex.add_argument("--first-seed", type=_non_negative_int, default=0, help="seeds are FIRST..FIRST+N-1 (default 0)")
+    length = ex.add_mutually_exclusive_group()
+    length.add_argument("--episodes", type=_positive_int, default=None, help="episodes per session (default 70)")
+    length.add_argument("--minutes", type=_positive_float, default=None,
+                        help="simulated minutes per session instead of episodes (the rig's protocol, e.g. 20)")
+    ex.add_argument("--condition", default="stimulus", choices=CONDITIONS, help="the study's condition (default stimulus)")
+    ex.add_argument("--jobs", type=_positive_int, default=None,
+                    help=f"local worker processes (default all cores: {os.cpu_count()}); 1 = in this process")
+    ex.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                    help="run the sessions on this Dask scheduler instead (needs the 'cluster' extra)")
+    ex.add_argument("--via", choices=VIAS, default="in-process",
+                    help="in-process (default) or graph: every session through the ROS 2 graph, one at a time "
+                         "(slow; for a few seeds; must run inside `unshare -n`)")
+    ex.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ex.add_argument("--report", action="store_true", help="write the report (default options) when done")
+
+    rp = sub.add_parser("report", help="figures, summary tables and report.md of a finished sweep",
+                        description=REPORT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    rp.add_argument("dir", type=Path, help="the --out folder of `rig experiment`")
+    rp.add_argument("--timing", choices=TIMINGS, default="paper",
+                    help="paper (default: the paper's 70 episodes time-stamped onto 20 minutes) or simulated")
+    rp.add_argument("--aggregation", choices=AGGREGATIONS, default="per-rally",
+                    help="per-rally means (default) or the paper's mean of per-minute means (labelled)")
+
+
+def cmd_experiment(args) -> int:
+    from rig.sweep import SweepError, run_sweep, spec_from_preset
+
+    try:
+        spec = spec_from_preset(args.preset, groups=args.groups, seeds=args.seeds, first_seed=args.first_seed,
+                                episodes=args.episodes, minutes=args.minutes, condition=args.condition,
+                                via=args.via)
+    except SweepError as exc:
+        raise SystemExit(f"rig experiment: error: {exc}")
+    if args.via == "graph" and not _private_network():
+        raise SystemExit("rig experiment: error: --via graph starts DDS participants; run it inside a private "
+                         "network namespace: unshare -n sh -c 'ip link set lo up; rig experiment ...'")
+    n = len(spec.groups) * len(spec.seeds)
+    print(f"experiment: {len(spec.groups)} groups x {len(spec.seeds)} seeds = {n} sessions of "
+          + (f"{spec.episodes} episodes" if spec.episodes else f"{spec.minutes:g} min")
+          + f", {spec.via}, " + (f"Dask at {args.scheduler}" if args.scheduler else
+                                 f"{args.jobs or os.cpu_count()} local jobs") + f" -> {args.out}", file=sys.stderr)
+    try:
+        res = run_sweep(spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
+                        progress=False if args.no_progress else None)
+    except SweepError as exc:
+        raise SystemExit(f"rig experiment: error: {exc}")
+    print(f"sessions: {n} ({res.computed} computed, {res.cached} from cache, {len(res.failures)} failed) "
+          f"in {res.wall_s:.1f} s")
+    for f in res.failures[:20]:
+        print(f"  FAILED {f['group']} seed {f['seed']}: {f['error']}  config={f['config']}")
+    if len(res.failures) > 20:
+        print(f"  ... {len(res.failures) - 20} more in {args.out / 'failures.csv'}")
+    print(f"tables: {args.out}/rallies.csv, diagnostics.csv, sessions.csv, failures.csv, config.json")
+    if args.report:
+        from recorder.report import write_report
+
+        print(f"report: {write_report(args.out)}")
+    else:
+        print(f"next: rig report {args.out}")
+    return 2 if res.failures else 0
+
+
+def cmd_report(args) -> int:
+    from recorder.report import ReportError, write_report
+
+    try:
+        path = write_report(args.dir, timing=args.timing, aggregation=args.aggregation)
+    except ReportError as exc:
+        raise SystemExit(f"rig report: error: {exc}")
+    print(f"report: {path}")
+    print(f"figures: {path.parent / ('figures' + path.stem[len('report'):])}/")
+    return 0
+
+
+def _private_network() -> bool:
+    """Only loopback in this network namespace (/proc/net/dev is per namespace)."""
+    with open("/proc/net/dev") as f:
+        return {line.split(":")[0].strip() for line in f.readlines()[2:]} <= {"lo"}

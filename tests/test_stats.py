@@ -1,0 +1,83 @@
+"""recorder/stats.py against values worked out by hand (or by closed-form textbook formulas) in the test."""
+import math
+
+import pytest
+
+from recorder import stats
+
+
+def test_sem_by_hand():
+    # sd of 1..4 with n-1 = sqrt(5/3); / sqrt(4)
+    assert stats.sem([1, 2, 3, 4]) == pytest.approx(math.sqrt(5 / 3) / 2)
+    assert stats.sem([1, 2, 3, 4, math.nan]) == pytest.approx(math.sqrt(5 / 3) / 2)  # NaN = no value
+    assert math.isnan(stats.sem([3.0]))
+    assert math.isnan(stats.mean([]))
+
+
+def test_wilcoxon_exact_p_and_rank_biserial_by_hand():
+    # differences 1, -2, 3, 4, 5, 6: ranks 1..6, T+ = 19, T- = 2, W = 2.
+    # exact null: subsets of {1..6} with rank sum <= 2 are {}, {1}, {2}: 3 of 64 each side -> p = 6/64
+    before = [1, 2, 3, 4, 5, 6, 7, math.nan]
+    after = [2, 0, 6, 8, 10, 12, 7, 3]  # the 7th pair is a zero difference, the 8th has a missing side
+    t = stats.wilcoxon_paired(before, after)
+    assert (t.n, t.n_missing, t.n_zero) == (7, 1, 1)
+    assert t.statistic == 2
+    assert t.p == pytest.approx(6 / 64)
+    assert t.r == pytest.approx((19 - 2) / 21)
+
+
+def test_wilcoxon_all_zero_differences_is_not_a_p_value():
+    t = stats.wilcoxon_paired([1, 2, 3], [1, 2, 3])
+    assert t.n_zero == 3 and math.isnan(t.p) and math.isnan(t.r)
+
+
+def test_mann_whitney_by_hand():
+    # complete separation, 3 vs 3: U_x = 0; exact two-sided p = 2 / C(6, 3) = 0.1; r = -1
+    t = stats.mann_whitney([1, 2, 3], [4, 5, 6])
+    assert t.u == 0 and t.p == pytest.approx(0.1) and t.r == -1
+    # x = 1, 4, 5 vs y = 2, 3, 6: pairs with x > y: 0 + 2 + 2 = 4 -> r = 2 * 4 / 9 - 1
+    t = stats.mann_whitney([1, 4, 5], [2, 3, 6])
+    assert t.u == 4 and t.r == pytest.approx(8 / 9 - 1)
+    # exact null distribution of U for 3 vs 3 (20 equally likely rankings): P(U <= 4) = 10/20 -> two-sided 1
+    assert t.p == pytest.approx(1.0)
+
+
+def test_holm_by_hand():
+    # sorted 0.01, 0.03, 0.04 -> 3*0.01 = 0.03, 2*0.03 = 0.06, max(0.06, 1*0.04) = 0.06; NaN stays NaN
+    adj = stats.holm([0.01, 0.04, 0.03, math.nan])
+    assert adj[:3] == pytest.approx([0.03, 0.06, 0.06])
+    assert math.isnan(adj[3])
+    assert stats.holm([0.6, 0.9]) == pytest.approx([1.0, 1.0])  # capped at 1
+
+
+def test_relative_change_keeps_zero_baselines():
+    # means 1 -> 2: +100 % over all three sessions; per session: undefined, 0 %, +100 %
+    rc = stats.relative_change([0, 1, 2], [1, 1, 4])
+    assert rc.ratio_of_means == pytest.approx(100.0)
+    assert rc.n == 3 and rc.n_zero_baseline == 1
+    assert math.isnan(rc.per_session[0]) and rc.per_session[1:] == pytest.approx([0.0, 100.0])
+    assert rc.paper_rule == pytest.approx(50.0)  # the authors' rule: the zero-baseline session vanishes
+    assert rc.ci_low <= rc.ratio_of_means <= rc.ci_high
+    assert math.isnan(stats.relative_change([0, 0], [1, 2]).ratio_of_means)  # a zero group baseline: said, not hidden
+
+
+def test_ols_slope_p_and_band_by_hand():
+    # x = 0..3, y = 1, 3, 2, 4: Sxy = 4, Sxx = 5 -> slope 0.8, intercept 1.3; SSE = 1.8, s^2 = 0.9
+    fit = stats.ols([0, 1, 2, 3], [1, 3, 2, 4])
+    assert fit["slope"] == pytest.approx(0.8) and fit["intercept"] == pytest.approx(1.3)
+    assert fit["slope_se"] == pytest.approx(math.sqrt(0.9 / 5))
+    # t with 2 df has P(|T| > t) = 1 - t / sqrt(2 + t^2); here t^2 = 32/9 -> p = 1 - 0.8
+    assert fit["p"] == pytest.approx(0.2)
+    # 97.5 % quantile of t(2) in closed form: (2q - 1) / sqrt(2 q (1 - q)), q = 0.975
+    q = 0.975
+    tcrit = (2 * q - 1) / math.sqrt(2 * q * (1 - q))
+    yhat, lo, hi = fit["band"]([1.5, 3.0])
+    assert yhat[0] == pytest.approx(2.5)
+    assert hi[0] - yhat[0] == pytest.approx(tcrit * math.sqrt(0.9) * math.sqrt(1 / 4))
+    assert hi[1] - yhat[1] == pytest.approx(tcrit * math.sqrt(0.9) * math.sqrt(1 / 4 + 1.5 ** 2 / 5))
+    assert yhat[1] - lo[1] == pytest.approx(hi[1] - yhat[1])
+
+
+def test_spearman_monotone():
+    assert stats.spearman([1, 2, 3, 4], [10, 20, 30, 45])["rho"] == pytest.approx(1.0)
+    assert math.isnan(stats.spearman([1, 1, 1], [1, 2, 3])["rho"])

@@ -1,0 +1,163 @@
+"""The sweep: groups, cache (skip, resume, corrupt entry), failure isolation, parallel == serial == Dask == graph."""
+import json
+import math
+import os
+
+import pytest
+
+from rig.loop import SessionConfig, run_session
+from rig.sweep import (Group, SweepError, SweepSpec, cache_path, nte, parse_group, parse_groups, read_table,
+                       run_sweep, spec_from_preset)
+
+EPISODES = 8
+
+
+def spec(groups="random,CFL-2", seeds=(0, 1), episodes=EPISODES, **kw):
+    return SweepSpec(groups=parse_groups(groups) if isinstance(groups, str) else groups, seeds=tuple(seeds),
+                     episodes=episodes, **kw)
+
+
+def tables(d):
+    return {name: (d / name).read_bytes() for name in ("rallies.csv", "diagnostics.csv")}
+
+
+def counting():
+    calls = []
+    return calls, (lambda task, payload: calls.append((task.group.name, task.seed)))
+
+
+def test_groups_and_presets():
+    assert parse_group("AIF-1") == Group("AIF-1", "aif", {})
+    assert parse_group("dp-5") == Group("DP-5", "dp", {"horizon": 5})
+    assert parse_group("CFL-32") == Group("CFL-32", "cfl", {"memory": 32})
+    with pytest.raises(SweepError, match="valid groups: random, AIF-1, DP-2"):
+        parse_group("CFL-x")
+    with pytest.raises(SweepError, match="twice"):
+        parse_groups("random,random")
+    paper = spec_from_preset("paper")
+    assert len(paper.groups) == 13 and paper.seeds == tuple(range(100)) and paper.episodes == 70
+    assert spec_from_preset("quick").seeds == tuple(range(10))
+    assert spec_from_preset("quick", minutes=20).episodes is None
+    with pytest.raises(SweepError, match="valid presets"):
+        spec_from_preset("huge")
+
+
+def test_tables_are_the_sessions(tmp_path):
+    s = spec()
+    run_sweep(s, tmp_path, jobs=1, progress=False)
+    rallies = read_table(tmp_path / "rallies.csv")
+    for g in s.groups:
+        for seed in s.seeds:
+            ref = run_session(SessionConfig(seed=seed, agent=g.agent, agent_params=g.params, episodes=EPISODES))
+            rows = [r for r in rallies if r["group"] == g.name and r["seed"] == seed]
+            assert [(r["episode"], r["start_tick"], r["end_tick"], r["hits"]) for r in rows] == \
+                   [(e.episode, e.start_tick, e.end_tick, e.hits) for e in ref.episodes]
+            assert [r["start_min"] for r in rows] == [e.start_s / 60 for e in ref.episodes]
+            assert [r["paper_start_min"] for r in rows] == [i * 20 / EPISODES for i in range(EPISODES)]
+            assert [r["ace"] for r in rows] == [int(e.ace) for e in ref.episodes]
+            assert [r["long"] for r in rows] == [int(e.long) for e in ref.episodes]
+    diags = [r for r in read_table(tmp_path / "diagnostics.csv") if r["group"] == "CFL-2" and r["seed"] == 1]
+    ref = run_session(SessionConfig(seed=1, agent="cfl", agent_params={"memory": 2}, episodes=EPISODES))
+    assert [r["gamma"] for r in diags] == [d["gamma"] for d in ref.diagnostics]
+    top = max(d["te_cl"] for d in ref.diagnostics)
+    assert [r["nte_cl"] for r in diags] == pytest.approx([d["te_cl"] / top for d in ref.diagnostics])
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["seeds"] == [0, 1] and cfg["episodes"] == EPISODES and cfg["versions"]["numpy"]
+    assert {g["name"] for g in cfg["groups"]} == {"random", "CFL-2"} and cfg["python"] and "git" in cfg
+
+
+def test_second_run_computes_nothing_and_gives_identical_tables(tmp_path):
+    s = spec()
+    calls, cb = counting()
+    first = run_sweep(s, tmp_path, jobs=1, progress=False, on_session=cb)
+    assert first.computed == 4 and len(calls) == 4
+    before = tables(tmp_path)
+    calls.clear()
+    second = run_sweep(s, tmp_path, jobs=1, progress=False, on_session=cb)
+    assert (second.computed, second.cached, calls) == (0, 4, [])
+    assert tables(tmp_path) == before
+
+
+def test_resume_after_a_partial_run_and_a_torn_entry(tmp_path):
+    run_sweep(spec(seeds=(0, 1)), tmp_path / "a", jobs=1, progress=False)
+    # a killed writer can leave only a stray temp file (the rename never happened): not an entry
+    key = json.loads((tmp_path / "a" / "config.json").read_text())["groups"][0]["cache_key"]
+    (cache_path(tmp_path / "a", key, 0).parent / ".2.json.123.tmp").write_text('{"key": "')
+    # and a corrupt entry (e.g. disk trouble) is recomputed, not trusted
+    cache_path(tmp_path / "a", key, 1).write_text("{not json")
+    calls, cb = counting()
+    res = run_sweep(spec(seeds=(0, 1, 2, 3)), tmp_path / "a", jobs=1, progress=False, on_session=cb)
+    assert sorted(calls) == [("CFL-2", 2), ("CFL-2", 3), ("random", 1), ("random", 2), ("random", 3)]
+    assert res.cached == 3
+    run_sweep(spec(seeds=(0, 1, 2, 3)), tmp_path / "b", jobs=1, progress=False)
+    assert tables(tmp_path / "a") == tables(tmp_path / "b")
+
+
+def test_a_failing_session_is_recorded_and_the_others_complete(tmp_path):
+    bad = Group("CFL-bad", "cfl", {"memory": 0})  # memory must be >= 1: the agent refuses it
+    s = SweepSpec(groups=(bad,) + parse_groups("random"), seeds=(0, 1), episodes=EPISODES)
+    with pytest.raises(SweepError, match="CFL-bad"):
+        run_sweep(s, tmp_path, jobs=1, progress=False)  # by default caught before anything runs
+    res = run_sweep(s, tmp_path, jobs=2, progress=False, validate=False)
+    assert res.computed == 2 and len(res.failures) == 2
+    fails = read_table(tmp_path / "failures.csv")
+    assert [(f["group"], f["seed"]) for f in fails] == [("CFL-bad", 0), ("CFL-bad", 1)] or \
+           sorted((f["group"], f["seed"]) for f in fails) == [("CFL-bad", 0), ("CFL-bad", 1)]
+    assert all("memory" in f["error"] and json.loads(f["config"])["agent_params"] == {"memory": 0} for f in fails)
+    sessions = read_table(tmp_path / "sessions.csv")
+    assert {(r["group"], r["status"]) for r in sessions} == {("CFL-bad", "failed"), ("random", "ok")}
+    assert {r["group"] for r in read_table(tmp_path / "rallies.csv")} == {"random"}
+    # failures are not cached: a rerun tries them again
+    again = run_sweep(s, tmp_path, jobs=1, progress=False, validate=False)
+    assert again.cached == 2 and len(again.failures) == 2
+
+
+def test_parallel_equals_serial(tmp_path):
+    s = spec(groups="random,CFL-4,AIF-1", seeds=(3, 4, 5))
+    run_sweep(s, tmp_path / "serial", jobs=1, progress=False)
+    res = run_sweep(s, tmp_path / "pool", jobs=2, progress=False)
+    assert res.computed == 9
+    assert tables(tmp_path / "serial") == tables(tmp_path / "pool")
+
+
+def test_nte_is_max_normalised():
+    assert nte([2.0, 4.0, math.nan, 1.0])[:2] == [0.5, 1.0]
+    out = nte([2.0, 4.0, math.nan, 1.0])
+    assert math.isnan(out[2]) and out[3] == 0.25
+    assert all(math.isnan(v) for v in nte([math.nan, math.nan]))
+
+
+def _private_network():
+    with open("/proc/net/dev") as f:
+        return {line.split(":")[0].strip() for line in f.readlines()[2:]} <= {"lo"}
+
+
+def test_dask_local_cluster_gives_identical_tables(tmp_path):
+    distributed = pytest.importorskip("distributed", reason="Dask is an optional extra: pip install '.[cluster]'")
+    if not _private_network():
+        pytest.skip("the Dask cluster opens sockets: run inside a private network namespace (unshare -n)")
+    s = spec(groups="random,CFL-3", seeds=(0, 1, 2))
+    run_sweep(s, tmp_path / "serial", jobs=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, protocol="tcp") as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        res = run_sweep(s, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    assert res.computed == 6 and not res.failures
+    assert tables(tmp_path / "serial") == tables(tmp_path / "dask")
+
+
+def test_dask_unreachable_scheduler_is_a_clear_error(tmp_path):
+    pytest.importorskip("distributed")
+    if not _private_network():
+        pytest.skip("opens a socket: run inside a private network namespace (unshare -n)")
+    with pytest.raises(SweepError, match="cannot reach the Dask scheduler"):
+        run_sweep(spec(seeds=(0,)), tmp_path, scheduler="tcp://127.0.0.1:9", progress=False)
+
+
+@pytest.mark.usefixtures("graph_ok")
+def test_graph_sessions_equal_in_process(tmp_path):
+    s_graph = spec(groups="CFL-2", seeds=(0, 1), episodes=5, via="graph")
+    res = run_sweep(s_graph, tmp_path / "graph", jobs=1, progress=False)
+    assert res.computed == 2 and not res.failures, res.failures
+    run_sweep(spec(groups="CFL-2", seeds=(0, 1), episodes=5), tmp_path / "inproc", jobs=1, progress=False)
+    assert tables(tmp_path / "graph") == tables(tmp_path / "inproc")
