@@ -1,6 +1,6 @@
 """`rig experiment` (the paper's sweep) and `rig report` (its figures, tables and Markdown report).
 
-Wired into rig/cli.py with two lines: `add_parsers(sub)` in build_parser and the two commands in main's table.
+Wired into rig/cli.py with two lines: `add_parsers(sub)` in build_parser, `commands.update(COMMANDS)` in main.
 """
 from __future__ import annotations
 
@@ -71,6 +71,7 @@ def _groups(text: str):
 
 
 def add_parsers(sub) -> None:
+    """Add `experiment` and `report` to rig's subparsers (and to its {a,b,...} metavar, if it lists them)."""
     from recorder.metrics import AGGREGATIONS, TIMINGS
     from rig.sweep import PRESETS, VIAS
     from stim_encoder.encoding import CONDITIONS
@@ -106,6 +107,8 @@ def add_parsers(sub) -> None:
                     help="paper (default: the paper's 70 episodes time-stamped onto 20 minutes) or simulated")
     rp.add_argument("--aggregation", choices=AGGREGATIONS, default="per-rally",
                     help="per-rally means (default) or the paper's mean of per-minute means (labelled)")
+    if isinstance(sub.metavar, str) and sub.metavar.startswith("{") and sub.metavar.endswith("}"):
+        sub.metavar = sub.metavar[:-1] + ",experiment,report}"
 
 
 def cmd_experiment(args) -> int:
@@ -156,6 +159,9 @@ def cmd_report(args) -> int:
     print(f"report: {path}")
     print(f"figures: {path.parent / ('figures' + path.stem[len('report'):])}/")
     return 0
+
+
+COMMANDS = {"experiment": cmd_experiment, "report": cmd_report}
 
 
 def _private_network() -> bool:
