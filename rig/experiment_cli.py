@@ -133,6 +133,10 @@ def cmd_experiment(args) -> int:
                         progress=False if args.no_progress else None)
     except SweepError as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
+    except KeyboardInterrupt:
+        print(f"\nrig experiment: interrupted; finished sessions are cached in {args.out / 'cache'}: run the same "
+              f"command again to resume", file=sys.stderr)
+        return 130
     print(f"sessions: {n} ({res.computed} computed, {res.cached} from cache, {len(res.failures)} failed) "
           f"in {res.wall_s:.1f} s")
     for f in res.failures[:20]:

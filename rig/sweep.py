@@ -374,10 +374,17 @@ def run_sweep(spec: SweepSpec, out_dir: Path, jobs: Optional[int] = None, schedu
 def _run_pool(todo: List[Task], jobs: int, finish) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)))
+    try:
         futures = {pool.submit(run_one, t.cfg): t for t in todo}
         for fut in as_completed(futures):
             finish(futures[fut], _result_or_error(fut))
+    except BaseException:
+        # Ctrl-C or a failing callback: drop the queue instead of running it to the end (what the context
+        # manager's shutdown(wait=True) would do); finished sessions are already in the cache
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _run_dask(todo: List[Task], scheduler: str, finish) -> None:
