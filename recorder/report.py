@@ -294,8 +294,8 @@ def fig_regression(reg: Dict[str, dict], path: Path, timing: str) -> None:
         ax.set_xlim(0, 20)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    for ax in axes[-1]:
-        ax.set_xlabel("minute")
+    for ax in list(axes.flat)[:n]:
+        ax.set_xlabel("minute", fontsize=8)
     for ax in axes[:, 0]:
         ax.set_ylabel("avg rally length")
     fig.suptitle("Average rally length per minute (rallies starting in that minute), OLS over all (session, minute) "
