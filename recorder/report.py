@@ -326,20 +326,22 @@ def fig_gamma(sweep: dict, path: Path) -> bool:
     plt = _plt()
     cfl = [g for g in sweep["groups"] if g.startswith("CFL-")]
     fig, ax = plt.subplots(figsize=(8, 4))
-    drawn = False
-    for g in cfl:
-        c = _episode_curves(sweep, g, "gamma")
-        if c is None:
-            continue
-        x, m, e = c
-        pos = m > 0  # a log axis cannot show 0: episodes whose mean Gamma is 0 are left out of the line
+    curves = {g: c for g in cfl if (c := _episode_curves(sweep, g, "gamma")) is not None}
+    positive = [v for _, m, _ in curves.values() for v in m if v > 0]
+    # a log axis cannot show 0: the floor is half the smallest positive mean; a band reaching below it is
+    # drawn down to the floor (it runs off the axis), and episodes whose mean is 0 are left out of the line
+    floor = 0.5 * min(positive) if positive else 1e-3
+    for g, (x, m, e) in curves.items():
+        pos = m > 0
         ax.plot(x[pos], m[pos], lw=1, label=g)
-        ax.fill_between(x[pos], np.clip((m - e)[pos], 1e-6, None), (m + e)[pos], alpha=0.15, lw=0)
-        drawn = True
+        ax.fill_between(x[pos], np.clip((m - e)[pos], floor, None), (m + e)[pos], alpha=0.12, lw=0)
+    drawn = bool(curves)
     ax.set_yscale("log")
+    ax.set_ylim(bottom=floor)
     ax.set_xlabel("episode (rally) of the session")
     ax.set_ylabel("Gamma (risk), mean +- SEM over sessions")
-    ax.set_title("CFL groups: Gamma at the last act of each rally (log scale; means of 0 not drawn)", fontsize=9)
+    ax.set_title("CFL groups: Gamma at the last act of each rally, mean +- SEM over sessions (log scale)\n"
+                 "a band below the axis floor runs off it; means of 0 are not drawn", fontsize=9)
     if drawn:
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
