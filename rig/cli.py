@@ -3,6 +3,7 @@
     rig run [--episodes N | --minutes M] [--seed S] [--agent NAME] [--condition C] [--out DIR] [--realtime]
     rig analyze session.mcap [--timing paper] [--aggregation per-minute-mean] [--plot out.png]
     rig replay session.mcap [--rate X] [--domain-id N]      rig record --out FILE.mcap --domain-id N
+    rig experiment --preset quick|paper --out DIR           rig report DIR
     rig info
 """
 from __future__ import annotations
@@ -14,35 +15,7 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
-    return v
+from rig.argtypes import non_negative_int, positive_float, positive_int
 
 
 def _key_value(text: str):
@@ -67,34 +40,34 @@ def build_parser() -> argparse.ArgumentParser:
                                      "loopback-only DDS with a fresh ROS_DOMAIN_ID, play one session, and write "
                                      "session.mcap, episodes.csv, metrics.json and rally_length.png.")
     length = run.add_mutually_exclusive_group()
-    length.add_argument("--episodes", type=_positive_int, default=None,
+    length.add_argument("--episodes", type=positive_int, default=None,
                         help="rallies to play (the paper's protocol; default 70)")
-    length.add_argument("--minutes", type=_positive_float, default=None,
+    length.add_argument("--minutes", type=positive_float, default=None,
                         help="simulated minutes to play instead (the rig's protocol, e.g. 20)")
-    run.add_argument("--seed", type=_non_negative_int, default=0, help="session seed; every random stream derives "
+    run.add_argument("--seed", type=non_negative_int, default=0, help="session seed; every random stream derives "
                                                                       "from it (default 0)")
     run.add_argument("--agent", default="random", choices=sorted(AGENTS), help="who plays (default random)")
-    run.add_argument("--horizon", type=_positive_int, help="planning horizon T for --agent dp")
-    run.add_argument("--memory", type=_positive_int, help="memory horizon T for --agent cfl")
+    run.add_argument("--horizon", type=positive_int, help="planning horizon T for --agent dp")
+    run.add_argument("--memory", type=positive_int, help="memory horizon T for --agent cfl")
     run.add_argument("--agent-param", type=_key_value, action="append", default=[], metavar="KEY=VALUE",
                      help="any other agent parameter (repeatable)")
     run.add_argument("--condition", default="stimulus", choices=CONDITIONS,
                      help="the study's condition (default stimulus)")
-    run.add_argument("--max-amplitude-mv", type=_positive_float, default=150.0, metavar="MV",
+    run.add_argument("--max-amplitude-mv", type=positive_float, default=150.0, metavar="MV",
                      help="safety envelope: refuse any frame above this amplitude (default 150 mV)")
-    run.add_argument("--max-rate-hz", type=_positive_float, default=100.0, metavar="HZ",
+    run.add_argument("--max-rate-hz", type=positive_float, default=100.0, metavar="HZ",
                      help="safety envelope: refuse any frame above this pulse rate (default 100 Hz)")
-    run.add_argument("--max-pulse-width-us", type=_positive_float, default=200.0, metavar="US",
+    run.add_argument("--max-pulse-width-us", type=positive_float, default=200.0, metavar="US",
                      help="safety envelope: refuse any frame above this pulse width per phase (default 200 us)")
     run.add_argument("--out", type=Path, default=None, help="session folder (default runs/<time>-<agent>-s<seed>)")
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
                           "late commands count as stay")
-    run.add_argument("--lockstep-timeout", type=_positive_float, default=10.0, metavar="S",
+    run.add_argument("--lockstep-timeout", type=positive_float, default=10.0, metavar="S",
                      help="LOCKSTEP: wall seconds to wait for a command before the paddle stays (default 10)")
     run.add_argument("--in-process", action="store_true",
                      help="run the same cores in this process without ROS (fast; no MCAP)")
-    run.add_argument("--domain-id", type=_non_negative_int, default=None,
+    run.add_argument("--domain-id", type=non_negative_int, default=None,
                      help="ROS_DOMAIN_ID to use (default: a free one, locked for the run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -117,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("mcap", type=Path)
     rp.add_argument("--rate", type=float, default=1.0, help="speed factor: 1 = recorded timing (default), "
                                                            "10 = ten times faster, 0 = as fast as possible")
-    rp.add_argument("--domain-id", type=_non_negative_int, default=None,
+    rp.add_argument("--domain-id", type=non_negative_int, default=None,
                     help="ROS_DOMAIN_ID of the graph to publish into (default: a free one, printed)")
     rp.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers (default 10)")
 
@@ -126,9 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
                                     "bridge's session or a `rig replay`. Stops after the game's 'end' event, or on "
                                     "Ctrl-C.")
     rc.add_argument("--out", type=Path, required=True, help="MCAP file to write")
-    rc.add_argument("--domain-id", type=_non_negative_int, required=True, help="ROS_DOMAIN_ID of the graph")
+    rc.add_argument("--domain-id", type=non_negative_int, required=True, help="ROS_DOMAIN_ID of the graph")
 
     sub.add_parser("info", help="versions, topics, agents, conditions and the DDS settings")
+    from rig.experiment_cli import add_parsers as add_experiment_parsers
+
+    add_experiment_parsers(sub)
     return parser
 
 
@@ -263,8 +239,10 @@ def cmd_info(args) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    from rig.experiment_cli import COMMANDS as EXPERIMENT_COMMANDS
+
     commands = {"run": cmd_run, "analyze": cmd_analyze, "replay": cmd_replay, "record": cmd_record,
-                "info": cmd_info}
+                "info": cmd_info, **EXPERIMENT_COMMANDS}
     return commands[args.command](args)
 
 
