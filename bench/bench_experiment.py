@@ -8,7 +8,7 @@
    sessions.csv, the CPU time of one session (its wall time inside its worker), sessions per second per core,
    and the sweep's own wall time.
 2. Projection of `--preset quick` (10 seeds) and `--preset paper` (100 seeds) on this machine's cores:
-   sum over groups of seeds x mean session time / cores (the pool starts the slowest sessions first, so the
+   sum over groups of seeds x mean session CPU time / cores (the pool starts the slowest sessions first, so the
    tail is short when there are many more sessions than cores). Labelled PROJECTED.
 3. --run quick|paper: the preset itself in a fresh folder, timed end to end (MEASURED), then the same command
    again to time a fully cached re-run.
@@ -35,11 +35,12 @@ def per_group_cost(seeds: int, episodes: int, jobs: int, out: Path, groups) -> d
     res = run_sweep(spec, out, jobs=jobs, progress=False)
     wall = time.monotonic() - t0
     rows = read_table(out / "sessions.csv")
-    cost = {}
+    cost, wall_cost = {}, {}
     for g in spec.groups:
-        w = [r["wall_s"] for r in rows if r["group"] == g.name and r["status"] == "ok"]
-        cost[g.name] = statistics.mean(w) if w else float("nan")
-    return {"cost": cost, "wall": wall, "failures": res.failures}
+        ok = [r for r in rows if r["group"] == g.name and r["status"] == "ok"]
+        cost[g.name] = statistics.mean(r["cpu_s"] for r in ok) if ok else float("nan")
+        wall_cost[g.name] = statistics.mean(r["wall_s"] for r in ok) if ok else float("nan")
+    return {"cost": cost, "wall_cost": wall_cost, "wall": wall, "failures": res.failures}
 
 
 def project(cost: dict, seeds: int, cores: int) -> float:
@@ -65,13 +66,13 @@ def main() -> int:
     r = per_group_cost(args.seeds, args.episodes, cores, base / "per-group", args.groups.split(","))
     print(f"\n1. per group, {args.seeds} seeds x {args.episodes} episodes, fresh cache "
           f"(sweep wall {r['wall']:.1f} s on {cores} jobs; {len(r['failures'])} failed)")
-    print(f"   {'group':<8} {'s/session':>10} {'sessions/s/core':>16}")
+    print(f"   {'group':<8} {'CPU s/session':>14} {'sessions/s/core':>16} {'wall s/session':>15}")
     for g, c in r["cost"].items():
-        print(f"   {g:<8} {c:>10.2f} {1 / c if c > 0 else float('nan'):>16.3f}")
+        print(f"   {g:<8} {c:>14.2f} {1 / c if c > 0 else float('nan'):>16.3f} {r['wall_cost'][g]:>15.2f}")
     for f in r["failures"]:
         print(f"   FAILED {f['group']} seed {f['seed']}: {f['error']}")
 
-    print(f"\n2. PROJECTED wall time on {cores} cores from the per-session costs above:")
+    print(f"\n2. PROJECTED wall time on {cores} idle cores from the per-session CPU costs above:")
     for name, p in PRESETS.items():
         t = project(r["cost"], p["seeds"], cores)
         fast = {g: c for g, c in r["cost"].items() if not g.startswith("DP-")}
@@ -91,12 +92,12 @@ def main() -> int:
               f"({wall / 60:.2f} min; {res.computed} computed, {len(res.failures)} failed); cached re-run "
               f"{cached:.2f} s ({again.computed} computed)")
         rows = read_table(out / "sessions.csv")
-        print(f"   {'group':<8} {'s/session':>10} {'sessions/s/core':>16}")
+        print(f"   {'group':<8} {'CPU s/session':>14} {'sessions/s/core':>16} {'max CPU s':>10}")
         for g in spec.groups:
-            w = [x["wall_s"] for x in rows if x["group"] == g.name and x["status"] == "ok"]
-            if w:
-                m = statistics.mean(w)
-                print(f"   {g.name:<8} {m:>10.2f} {1 / m:>16.3f}")
+            c = [x["cpu_s"] for x in rows if x["group"] == g.name and x["status"] == "ok"]
+            if c:
+                m = statistics.mean(c)
+                print(f"   {g.name:<8} {m:>14.2f} {1 / m:>16.3f} {max(c):>10.1f}")
     return 0
 
 

@@ -227,7 +227,7 @@ def read_cache(path: Path, key: str) -> Optional[dict]:
 def run_one(cfg: SessionConfig, via: str = "in-process", graph_dir: Optional[str] = None) -> dict:
     """One session -> a cache payload (episode rows as ints, diagnostics per episode). Never raises: an error is
     returned as {'error': ...} so a pool or a Dask cluster treats it like any result."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         if via == "graph":
             episodes, diags, ticks, refused = _run_graph(cfg, Path(graph_dir))
@@ -240,6 +240,9 @@ def run_one(cfg: SessionConfig, via: str = "in-process", graph_dir: Optional[str
             "episodes": [[e.episode, e.start_tick, e.end_tick, e.hits] for e in episodes],
             "diagnostics": [{k: _num(d.get(k, math.nan)) for k in DIAG_KEYS} for d in diags],
             "ticks": int(ticks), "refused_frames": int(refused), "wall_s": time.perf_counter() - t0,
+            # CPU seconds of this process: on a shared machine the honest cost (graph sessions: the
+            # orchestrator's only, the nodes are other processes)
+            "cpu_s": time.process_time() - c0,
         }
     except Exception as exc:  # isolate: the sweep records it and goes on
         return {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
@@ -424,7 +427,7 @@ RALLY_COLUMNS = ("group", "agent", "seed", "episode", "start_tick", "end_tick", 
 DIAG_COLUMNS = ("group", "seed", "episode", "paper_start_min", "gamma", "te_b", "te_c", "te_cl", "nte_b", "nte_c",
                 "nte_cl", "p_up", "p_down", "p_stay", "plan_ms")
 SESSION_COLUMNS = ("group", "agent", "params", "seed", "status", "episodes", "total_hits", "ticks",
-                   "refused_frames", "wall_s", "cache_key")
+                   "refused_frames", "wall_s", "cpu_s", "cache_key")
 FAILURE_COLUMNS = ("group", "seed", "config", "error")
 PAPER_SESSION_MIN = 20.0
 
@@ -450,12 +453,14 @@ def write_tables(spec: SweepSpec, tasks: List[Task], out_dir: Path, failures: Li
                "seed": t.seed, "cache_key": t.key}
         if entry is None:
             sessions.append(dict(row, status="failed" if (t.group.name, t.seed) in failed else "missing",
-                                 episodes=0, total_hits=0, ticks=0, refused_frames=0, wall_s=math.nan))
+                                 episodes=0, total_hits=0, ticks=0, refused_frames=0, wall_s=math.nan,
+                                 cpu_s=math.nan))
             continue
         eps = entry["episodes"]
         n = len(eps)
         sessions.append(dict(row, status="ok", episodes=n, total_hits=sum(e[3] for e in eps), ticks=entry["ticks"],
-                             refused_frames=entry["refused_frames"], wall_s=entry["wall_s"]))
+                             refused_frames=entry["refused_frames"], wall_s=entry["wall_s"],
+                             cpu_s=entry.get("cpu_s", math.nan)))
         for i, (ep, st, et, hits) in enumerate(eps):
             rallies.append({"group": t.group.name, "agent": t.group.agent, "seed": t.seed, "episode": ep,
                             "start_tick": st, "end_tick": et, "start_min": st * spec.tick_s / 60.0,
