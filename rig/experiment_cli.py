@@ -1,6 +1,6 @@
 """`rig experiment` (the paper's sweep) and `rig report` (its figures, tables and Markdown report).
 
-Wired into rig/cli.py with two lines: `add_parsers(sub)` in build_parser, `commands.update(COMMANDS)` in main.
+Wired into rig/cli.py: `add_parsers(sub)` in build_parser, COMMANDS in main's table.
 """
 from __future__ import annotations
 
@@ -8,6 +8,10 @@ import argparse
 import os
 import sys
 from pathlib import Path
+
+from rig.argtypes import non_negative_int as _non_negative_int
+from rig.argtypes import positive_float as _positive_float
+from rig.argtypes import positive_int as _positive_int
 
 EXPERIMENT_HELP = """\
 Run every group of the paper (random = the IS control, AIF-1, DP-2/5/10/20, CFL-1/2/3/4/8/16/32) for many
@@ -29,36 +33,6 @@ the per-minute regression, Gamma (CFL) and NTE of B, C (DP-5, AIF-1) and CL (CFL
 (mean +- SEM, Wilcoxon signed-rank of the change, Mann-Whitney vs random with Holm correction, N).
 Non-default --timing / --aggregation write report-<timing>-<aggregation>.md beside the default one.
 """
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
-    return v
 
 
 def _groups(text: str):
