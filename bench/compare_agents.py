@@ -71,6 +71,7 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=70)
     ap.add_argument("--agents", nargs="+", default=DEFAULT_AGENTS)
+    ap.add_argument("--json", help="also write the per-seed values to this file")
     args = ap.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     specs = args.agents if "random" in args.agents else ["random"] + args.agents
@@ -80,8 +81,8 @@ def main(argv=None) -> int:
         print(f"# {spec}: {results[spec]['s']:.1f} s", file=sys.stderr, flush=True)
     base = results["random"]["late"]
     print(f"average rally length (hits per rally), {len(seeds)} seeds x {args.episodes} episodes, mean +- SEM")
-    print(f"{'agent':<34} {'min 0-5':>14} {'min 5-20':>14} {'5-20 vs random':>16} {'beats':>6} "
-          f"{'5-20 minus 0-5':>16} {'mean Gamma':>10}")
+    print(f"{'agent':<34} {'min 0-5':>14} {'min 5-20':>14} {'median 5-20':>11} {'5-20 vs random':>16} "
+          f"{'beats':>6} {'5-20 minus 0-5':>16} {'mean Gamma':>10}")
     for spec, r in results.items():
         e, l = mean_sem(r["early"]), mean_sem(r["late"])
         d = mean_sem([a - b for a, b in zip(r["late"], base)])
@@ -89,8 +90,13 @@ def main(argv=None) -> int:
         ch = mean_sem([b - a for a, b in zip(r["early"], r["late"])])
         g = f"{statistics.fmean(r['gamma']):.3f}" if r["gamma"] and not any(map(math.isnan, r["gamma"])) else "-"
         label = LABELS.get(spec, spec)
-        print(f"{label:<34} {e[0]:6.3f} +- {e[1]:.3f} {l[0]:6.3f} +- {l[1]:.3f} {d[0]:+7.3f} +- {d[1]:.3f} "
+        med = statistics.median(r["late"])
+        print(f"{label:<34} {e[0]:6.3f} +- {e[1]:.3f} {l[0]:6.3f} +- {l[1]:.3f} {med:11.3f} {d[0]:+7.3f} +- {d[1]:.3f} "
               f"{wins:>3}/{len(seeds):<2} {ch[0]:+7.3f} +- {ch[1]:.3f} {g:>10}")
+    if args.json:
+        import json
+        with open(args.json, "w") as fh:
+            json.dump({"seeds": seeds, "episodes": args.episodes, "results": results}, fh, indent=1)
     return 0
 
 
