@@ -230,10 +230,16 @@ class PongGame:
 @dataclass(frozen=True)
 class SessionLength:
     """When a session ends: after `episodes` rallies (the paper's protocol) or `minutes` of simulated time
-    (the rig's). With both set, whichever comes first. A rally still open at the end is not in the table."""
+    (the rig's), whichever comes first if both are set; and in any case after `cap_minutes` of simulated time.
+
+    The cap exists because the engine never changes the ball's speed: a near-flat serve can be returned forever
+    by a paddle that parks in the right place, and an episodes-only session would then never end. A capped
+    session is flagged (`capped`); its open rally is not in the episode table.
+    """
 
     episodes: Optional[int] = 70
     minutes: Optional[float] = None
+    cap_minutes: float = 120.0
 
     def __post_init__(self) -> None:
         if self.episodes is None and self.minutes is None:
@@ -242,8 +248,17 @@ class SessionLength:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         if self.minutes is not None and not self.minutes > 0:
             raise ValueError(f"minutes must be > 0, got {self.minutes}")
+        if not self.cap_minutes > 0:
+            raise ValueError(f"cap_minutes must be > 0, got {self.cap_minutes}")
 
     def over(self, game: PongGame) -> bool:
         if self.episodes is not None and len(game.episodes) >= self.episodes:
             return True
-        return self.minutes is not None and game.time_s(game.state.tick) >= self.minutes * 60.0
+        minutes = game.time_s(game.state.tick) / 60.0
+        return (self.minutes is not None and minutes >= self.minutes) or minutes >= self.cap_minutes
+
+    def capped(self, game: PongGame) -> bool:
+        """True if the session ended on the cap, not on its own protocol."""
+        done_episodes = self.episodes is not None and len(game.episodes) >= self.episodes
+        done_minutes = self.minutes is not None and game.time_s(game.state.tick) >= self.minutes * 60.0
+        return self.over(game) and not (done_episodes or done_minutes)

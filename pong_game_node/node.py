@@ -36,14 +36,14 @@ class PongGameNode(Node):
     def __init__(self) -> None:
         super().__init__("pong_game")
         p = {name: self.declare_parameter(name, default).value for name, default in (
-            ("seed", 0), ("episodes", 70), ("minutes", 0.0), ("tick_s", 0.06), ("condition", "stimulus"),
+            ("seed", 0), ("episodes", 70), ("minutes", 0.0), ("cap_minutes", 120.0), ("tick_s", 0.06), ("condition", "stimulus"),
             ("mode", "lockstep"), ("lockstep_timeout_s", 10.0), ("episodes_csv", ""),
             ("expect_subscribers", True), ("startup_settle_s", 0.5))}
         if p["mode"] not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be lockstep or realtime, got {p['mode']!r}")
         self.params = p
         self.clock_ = c.SimClock(p["tick_s"])
-        self.length = SessionLength(p["episodes"] or None, p["minutes"] or None)
+        self.length = SessionLength(p["episodes"] or None, p["minutes"] or None, p["cap_minutes"])
         self.game = PongGame(tick_s=p["tick_s"], miss_wait_s=miss_wait_s(p["condition"]))
         self.game.reset(rng=session_streams(p["seed"]).game)
         self.finished = Future()
@@ -160,7 +160,8 @@ class PongGameNode(Node):
         summary = dict(c.event_counters(state), episodes=len(self.game.episodes), ticks=state.tick,
                        latency_median_ms=lat[len(lat) // 2] if lat else float("nan"),
                        latency_p99_ms=lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan"),
-                       play_wall_s=time.monotonic() - self._start_wall, **self.stats)
+                       play_wall_s=time.monotonic() - self._start_wall,
+                       capped=float(self.length.capped(self.game)), **self.stats)
         self.event_pub.publish(c.event_to_msg("end", self.clock_, state.tick, summary))
         self.get_logger().info(f"session over: {len(self.game.episodes)} rallies, {state.total_hits} hits, "
                                f"{state.tick} ticks, {self.stats}")

@@ -39,7 +39,8 @@ def _groups(text: str):
     from rig.sweep import SweepError, parse_groups
 
     try:
-        return parse_groups(text)
+        parse_groups(text)  # validate now, for the error message; build later, with --dp-replan
+        return text
     except SweepError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -71,6 +72,10 @@ def add_parsers(sub) -> None:
     ex.add_argument("--via", choices=VIAS, default="in-process",
                     help="in-process (default) or graph: every session through the ROS 2 graph, one at a time "
                          "(slow; for a few seeds; must run inside `unshare -n`)")
+    ex.add_argument("--dp-replan", choices=("outcome", "change"), default="outcome",
+                    help="when DP-T groups re-plan: after every hit / miss and rally start (default; fast) or "
+                         "whenever the model changed, i.e. every tick (the dp agent's own default; ~2 h for the "
+                         "paper preset on 2 cores)")
     ex.add_argument("--no-progress", action="store_true", help="no progress bar")
     ex.add_argument("--report", action="store_true", help="write the report (default options) when done")
 
@@ -91,7 +96,7 @@ def cmd_experiment(args) -> int:
     try:
         spec = spec_from_preset(args.preset, groups=args.groups, seeds=args.seeds, first_seed=args.first_seed,
                                 episodes=args.episodes, minutes=args.minutes, condition=args.condition,
-                                via=args.via)
+                                via=args.via, dp_replan=args.dp_replan)
     except SweepError as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
     if args.via == "graph" and not _private_network():

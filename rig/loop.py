@@ -26,12 +26,13 @@ class SessionConfig:
     condition: str = "stimulus"
     episodes: Optional[int] = 70
     minutes: Optional[float] = None
+    cap_minutes: float = 120.0  # a session stops here whatever happens (see SessionLength)
     tick_s: float = 0.06
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
 
     @property
     def length(self) -> SessionLength:
-        return SessionLength(self.episodes, self.minutes)
+        return SessionLength(self.episodes, self.minutes, self.cap_minutes)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -45,6 +46,7 @@ class SessionResult:
     refused_frames: int
     diagnostics: List[Dict[str, float]]  # one row per episode: the agent's diagnostics at its last act
     actions: List[int]  # the agent's answer to every RALLY tick, in order (what /paddle/cmd carries)
+    capped: bool = False  # ended on the cap_minutes safety stop, not on its protocol
 
 
 def build_cores(cfg: SessionConfig):
@@ -93,4 +95,5 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
             per_episode.append(dict(last_diag))
             if on_episode:
                 on_episode(len(game.episodes))
-    return SessionResult(cfg, list(game.episodes), game.state.tick, encoder.refused, per_episode, actions)
+    return SessionResult(cfg, list(game.episodes), game.state.tick, encoder.refused, per_episode, actions,
+                         length.capped(game))

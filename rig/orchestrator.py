@@ -53,7 +53,8 @@ def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeo
                              max_rate_hz=env.max_rate_hz, max_pulse_width_us=env.max_pulse_width_us),
         "agent": dict(common, agent=cfg.agent, agent_params=agent_params),
         "pong_game": dict(common, condition=cfg.condition, episodes=cfg.episodes or 0,
-                          minutes=float(cfg.minutes or 0.0), mode=mode, lockstep_timeout_s=lockstep_timeout_s,
+                          minutes=float(cfg.minutes or 0.0), cap_minutes=float(cfg.cap_minutes), mode=mode,
+                          lockstep_timeout_s=lockstep_timeout_s,
                           episodes_csv=str(out_dir / "game_episodes.csv")),
     }
 

@@ -82,7 +82,8 @@ def run_inprocess_session(cfg: SessionConfig, out_dir: Path) -> dict:
     write_episodes_csv(str(out_dir / "episodes.csv"), result.episodes)
     report = {"config": cfg.to_dict(), "mode": "lockstep", "via": "in-process", "complete": True,
               "status": "completed", "wall_s": round(wall, 3), "ticks_per_s_wall": round(result.ticks / wall, 1),
-              "refused_frames": result.refused_frames, "metrics": session_metrics(result.episodes),
+              "refused_frames": result.refused_frames, "capped": result.capped,
+              "metrics": session_metrics(result.episodes),
               "metrics_paper_timing": session_metrics(result.episodes, timing="paper")}
     if result.episodes:
         plot_rally_lengths(result.episodes, str(out_dir / "rally_length.png"),
@@ -104,6 +105,9 @@ def summary_text(report: dict, out_dir: Path) -> str:
         lines.append(format_metrics(m))
     if report.get("log_matches_game_counters") is not None:
         lines.append(f"MCAP episode table equals the game's own counters: {report['log_matches_game_counters']}")
+    if report.get("capped") or (report.get("game_end_statistics") or {}).get("capped"):
+        lines.append(f"NOTE: stopped at the {cfg['cap_minutes']:g}-minute safety cap before the protocol's end "
+                     f"(an agent that never misses a near-flat serve); the open rally is not in the table")
     if report.get("refused_frames"):
         lines.append(f"safety envelope refused {report['refused_frames']} frames")
     stats = report.get("game_end_statistics") or {}

@@ -43,6 +43,12 @@ PRESETS: Dict[str, dict] = {
     "quick": {"groups": PAPER_GROUPS, "seeds": 10, "episodes": 70},
 }
 VIAS = ("in-process", "graph")
+# DP-T groups re-plan after every hit / miss and at every rally start on the current model ('outcome'), not on
+# every tick (the dp agent's own default, 'change'): every-tick planning makes the DP groups ~20-90 CPU-s per
+# session and the paper preset ~2 hours on 2 cores, while the plan already gives Q(u|s) for every state, so the
+# agent always acts on its current observation. `rig experiment --dp-replan change` restores the agent default.
+DP_REPLANS = ("outcome", "change")
+DP_SWEEP_REPLAN = "outcome"
 DIAG_KEYS = ("gamma", "te_b", "te_c", "te_cl", "p_up", "p_down", "p_stay", "plan_ms")
 TE_KEYS = ("te_b", "te_c", "te_cl")
 CACHE_FORMAT = 1  # bump when the cache entry layout changes
@@ -75,8 +81,10 @@ class Group:
 _GROUP_RE = re.compile(r"^(DP|CFL)-(\d+)$", re.IGNORECASE)
 
 
-def parse_group(name: str) -> Group:
+def parse_group(name: str, dp_replan: str = DP_SWEEP_REPLAN) -> Group:
     """'random', 'AIF-1', 'DP-T' or 'CFL-T' (any T >= 1) -> the agent and its parameters."""
+    if dp_replan not in DP_REPLANS:
+        raise SweepError(f"dp_replan must be one of {', '.join(DP_REPLANS)}, got {dp_replan!r}")
     text = name.strip()
     if text.lower() == "random":
         return Group("random", "random", {})
@@ -85,17 +93,19 @@ def parse_group(name: str) -> Group:
     m = _GROUP_RE.match(text)
     if m and int(m.group(2)) >= 1:
         kind, t = m.group(1).upper(), int(m.group(2))
-        return Group(f"{kind}-{t}", "dp" if kind == "DP" else "cfl", {"horizon" if kind == "DP" else "memory": t})
+        if kind == "DP":
+            return Group(f"DP-{t}", "dp", {"horizon": t, "replan": dp_replan})
+        return Group(f"CFL-{t}", "cfl", {"memory": t})
     raise SweepError(f"unknown group {name!r}; valid groups: {', '.join(PAPER_GROUPS)} "
                      f"(or DP-T / CFL-T for any whole T >= 1)")
 
 
-def parse_groups(text_or_names) -> Tuple[Group, ...]:
+def parse_groups(text_or_names, dp_replan: str = DP_SWEEP_REPLAN) -> Tuple[Group, ...]:
     names = text_or_names.split(",") if isinstance(text_or_names, str) else list(text_or_names)
     names = [n for n in (s.strip() for s in names) if n]
     if not names:
         raise SweepError(f"no groups given; valid groups: {', '.join(PAPER_GROUPS)}")
-    groups = tuple(parse_group(n) for n in names)
+    groups = tuple(parse_group(n, dp_replan) for n in names)
     seen = set()
     for g in groups:
         if g.name in seen:
@@ -151,11 +161,12 @@ def spec_from_preset(preset: str, **overrides) -> SweepSpec:
     groups = overrides.pop("groups", None) or p["groups"]
     n_seeds = overrides.pop("seeds", None) or p["seeds"]
     first_seed = overrides.pop("first_seed", 0)
+    dp_replan = overrides.pop("dp_replan", DP_SWEEP_REPLAN)
     minutes = overrides.pop("minutes", None)
     episodes = overrides.pop("episodes", None)
     if minutes is None and episodes is None:
         episodes = p["episodes"]
-    return SweepSpec(groups=parse_groups(groups) if not isinstance(groups[0], Group) else tuple(groups),
+    return SweepSpec(groups=parse_groups(groups, dp_replan) if not isinstance(groups[0], Group) else tuple(groups),
                      seeds=tuple(range(first_seed, first_seed + n_seeds)), episodes=episodes, minutes=minutes,
                      preset=preset, **overrides)
 

@@ -124,3 +124,17 @@ def test_session_length_rules():
         SessionLength(episodes=None, minutes=None)
     with pytest.raises(ValueError):
         SessionLength(episodes=0)
+
+
+def test_a_session_is_capped_when_a_parked_paddle_returns_a_flat_serve_forever():
+    g = PongGame()
+    g.reset(seed=0)
+    g._state = GameState(0, Phase.RALLY, 300.0, 300.0, 12.0, 0.0, 300.0, 0.0, Event.SERVE, 0, 0, 0)
+    length = SessionLength(episodes=70, cap_minutes=1.0)  # 1000 ticks of 60 ms
+    ticks = 0
+    while not length.over(g):
+        g.step(Action.STAY)
+        ticks += 1
+    assert ticks == 1000 and g.episodes == [] and g.state.rally_hits >= 10
+    assert length.capped(g)
+    assert not SessionLength(episodes=None, minutes=0.5, cap_minutes=1.0).capped(g)

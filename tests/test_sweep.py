@@ -28,7 +28,8 @@ def counting():
 
 def test_groups_and_presets():
     assert parse_group("AIF-1") == Group("AIF-1", "aif", {})
-    assert parse_group("dp-5") == Group("DP-5", "dp", {"horizon": 5})
+    assert parse_group("dp-5") == Group("DP-5", "dp", {"horizon": 5, "replan": "outcome"})
+    assert parse_group("DP-5", dp_replan="change").params["replan"] == "change"
     assert parse_group("CFL-32") == Group("CFL-32", "cfl", {"memory": 32})
     with pytest.raises(SweepError, match="valid groups: random, AIF-1, DP-2"):
         parse_group("CFL-x")
