@@ -145,12 +145,13 @@ class PongGameNode(Node):
 
     def publish_state(self, latency_ms: float = float("nan")) -> None:
         state = self.game.state
+        msg = c.state_to_msg(state, self.clock_, latency_ms)
+        self._published_at = time.monotonic()  # latency is measured from just before the state goes out
+        self.state_pub.publish(msg)  # first: the encoder, hence the loop, waits on it
         self.clock_pub.publish(c.clock_to_msg(self.clock_, state.tick))
-        self.state_pub.publish(c.state_to_msg(state, self.clock_, latency_ms))
         name = c.event_name(state.event)
         if name:
             self.event_pub.publish(c.event_to_msg(name, self.clock_, state.tick, c.event_counters(state)))
-        self._published_at = time.monotonic()
         if self.length.over(self.game):
             self.end_session()
 
