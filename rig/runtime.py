@@ -20,10 +20,13 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
         executor.spin_until_future_complete(node.finished)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # a crash is reported with its cause, and the node still closes
-        print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
-        code = 1
-        raise
+    except Exception as exc:
+        if not rclpy.ok():
+            pass  # a callback cut off by SIGINT / SIGTERM mid-publish: the shutdown the signal asked for
+        else:  # a real crash is reported with its cause, and the node still closes
+            print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
+            code = 1
+            raise
     finally:
         if node is not None:
             node.close()
