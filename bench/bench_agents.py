@@ -27,33 +27,38 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from agent_node.agents import make_agent  # noqa: E402
-from agent_node.decoding import FeedbackGate, decode  # noqa: E402
-from pong_game_node.game import Phase  # noqa: E402
-from rig.loop import SessionConfig, build_cores  # noqa: E402
+from agent_node.agents.base import Agent  # noqa: E402
+from rig.loop import SessionConfig, run_session  # noqa: E402
 
 AGENTS = [("random", {}), ("cfl", {"memory": 1}), ("cfl", {"memory": 4}), ("cfl", {"memory": 16}),
           ("aif", {}), ("aif", {"pref": "joint"}), ("dp", {"horizon": 2, "replan": "outcome"}),
           ("dp", {"horizon": 5, "replan": "outcome"}), ("dp", {"horizon": 2}), ("dp", {"horizon": 5})]
 
 
+class StreamRecorder(Agent):
+    """A random agent that writes down what it is shown, in order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.inner, self.events = make_agent("random"), []
+
+    def reset(self, rng) -> None:
+        self.inner.reset(rng)
+
+    def act(self, observation):
+        self.events.append(("obs", observation))
+        return self.inner.act(observation)
+
+    def learn(self, outcome: str) -> None:
+        self.events.append(("fb", outcome))
+
+
 def record_stream(seed: int = 0, episodes: int = 70):
     """The (kind, payload) event stream a random agent's session produced: ('obs', Observation|None) per
     RALLY tick and ('fb', outcome) per feedback event, in the order the agent saw them."""
-    cfg = SessionConfig(seed=seed, agent="random", episodes=episodes)
-    game, encoder, agent = build_cores(cfg)
-    gate, state, events = FeedbackGate(), game.state, []
-    while not cfg.length.over(game):
-        action = 2
-        for frame in encoder.encode(state):
-            d = decode(frame)
-            out = gate.outcome(d)
-            if out is not None:
-                events.append(("fb", out))
-            elif d.outcome is None:
-                events.append(("obs", d.observation))
-                action = agent.act(d.observation)
-        state = game.step(action)
-    return events
+    recorder = StreamRecorder()
+    run_session(SessionConfig(seed=seed, agent="random", episodes=episodes), agent=recorder)
+    return recorder.events
 
 
 def per_step_cost(name, params, events, max_ticks=None):

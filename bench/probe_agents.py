@@ -19,31 +19,42 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from agent_node.decoding import FeedbackGate, decode  # noqa: E402
-from pong_game_node.game import Phase  # noqa: E402
-from rig.loop import SessionConfig, build_cores  # noqa: E402
+from agent_node.agents import make_agent  # noqa: E402
+from agent_node.agents.base import Agent  # noqa: E402
+from rig.loop import SessionConfig, run_session  # noqa: E402
+
+
+class Probe(Agent):
+    """Wraps an agent and counts, per rally tick, whether it acted from a learned CL column (CFL) and whether
+    its action distribution was nearly deterministic."""
+
+    def __init__(self, inner: Agent) -> None:
+        super().__init__()
+        self.inner, self.ticks, self.learned_ticks, self.peaked = inner, 0, 0, 0
+
+    def reset(self, rng) -> None:
+        self.inner.reset(rng)
+
+    def act(self, observation):
+        if hasattr(self.inner, "CL") and observation is not None:
+            self.learned_ticks += bool(np.any(self.inner.CL[:, observation.index] != self.inner.cl_prior))
+        action = self.inner.act(observation)
+        self.ticks += 1
+        self.peaked += max(self.inner.diagnostics()[k] for k in ("p_up", "p_down", "p_stay")) > 0.9
+        return action
+
+    def learn(self, outcome: str) -> None:
+        self.inner.learn(outcome)
+
+    def diagnostics(self):
+        return self.inner.diagnostics()
 
 
 def play(seed, name, params, episodes=70):
-    cfg = SessionConfig(seed=seed, agent=name, agent_params=params, episodes=episodes)
-    game, encoder, agent = build_cores(cfg)
-    gate, state = FeedbackGate(), game.state
-    learned_ticks = ticks = peaked = 0
-    while not cfg.length.over(game):
-        action = 2
-        for frame in encoder.encode(state):
-            d = decode(frame)
-            out = gate.outcome(d)
-            if out is not None:
-                agent.learn(out)
-            elif d.outcome is None:
-                if name == "cfl" and d.observation is not None:
-                    learned_ticks += bool(np.any(agent.CL[:, d.observation.index] != agent.cl_prior))
-                action = agent.act(d.observation)
-                ticks += 1
-                peaked += max(agent.diagnostics()[k] for k in ("p_up", "p_down", "p_stay")) > 0.9
-        state = game.step(action)
-    return agent, game.episodes, learned_ticks / max(ticks, 1), peaked / max(ticks, 1)
+    probe = Probe(make_agent(name, **params))
+    result = run_session(SessionConfig(seed=seed, agent=name, agent_params=params, episodes=episodes), agent=probe)
+    ticks = max(probe.ticks, 1)
+    return probe.inner, result.episodes, probe.learned_ticks / ticks, probe.peaked / ticks
 
 
 def main(argv=None) -> int:

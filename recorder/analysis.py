@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
 from pong_game_node.game import Episode
-from recorder.episodes import episodes_from_events
+from recorder.episodes import episodes_from_events, event_record, in_tick_order, stamp_ns
 from recorder.mcap_io import file_is_complete, read_messages
 from recorder.metrics import session_metrics
 from rig import contract as c
@@ -38,24 +38,20 @@ def read_session_log(path: str) -> SessionLog:
     for rec in read_messages(path):
         counts[rec.topic] = counts.get(rec.topic, 0) + 1
         if rec.topic == c.EVENT_TOPIC:
-            m = rec.message
-            values = dict(zip(m.name, m.position))
-            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-            events.append((m.header.frame_id, values, stamp))
-            if m.header.frame_id == "end":
-                end_stats = values
+            events.append(event_record(rec.message))
+            if events[-1][0] == "end":
+                end_stats = events[-1][1]
         elif rec.topic == c.DIAGNOSTICS_TOPIC:
-            diagnostics.append((_stamp_ns(rec.message), dict(zip(rec.message.name, rec.message.position))))
-    order = {"serve": 0, "hit": 1, "miss": 2, "end": 3}
-    events.sort(key=lambda e: (e[1].get("tick", 0), order.get(e[0], 9)))
+            diagnostics.append((stamp_ns(rec.message), dict(zip(rec.message.name, rec.message.position))))
+    complete = file_is_complete(path)
     config: Dict[str, object] = {}
-    if file_is_complete(path):
+    if complete:
         with open(path, "rb") as f:
             for meta in make_reader(f).iter_metadata():
                 if meta.name == "session":
                     config = {k: _json_or_str(v) for k, v in meta.metadata.items()}
-    episodes = episodes_from_events(events)
-    return SessionLog(path, file_is_complete(path), episodes, counts, end_stats, config,
+    episodes = episodes_from_events(in_tick_order(events))
+    return SessionLog(path, complete, episodes, counts, end_stats, config,
                       diagnostics_at_episode_ends(diagnostics, episodes))
 
 
@@ -68,10 +64,6 @@ def diagnostics_at_episode_ends(diagnostics, episodes: List[Episode]) -> List[Di
         i = bisect.bisect_right(stamps, round(e.end_s * 1e9)) - 1
         out.append(dict(diagnostics[i][1]) if i >= 0 else {})
     return out
-
-
-def _stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def _json_or_str(v: str):

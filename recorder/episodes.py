@@ -1,28 +1,33 @@
-"""MCAP -> the per-rally episode table: the one analysis path (the in-process loop makes the same table)."""
+"""/pong/event messages -> the per-rally episode table (recorder.analysis.read_session_log reads them from an
+MCAP); the in-process loop makes the same table directly."""
 from __future__ import annotations
 
 import csv
 from typing import Dict, List, Tuple
 
 from pong_game_node.game import Episode
-from recorder.mcap_io import read_messages
-from rig import contract as c
 
 
 class LogError(ValueError):
     """The log does not hold a consistent session."""
 
 
-def events_from_mcap(path: str) -> List[Tuple[str, Dict[str, float], int]]:
-    """(kind, counters, stamp_ns) of every /pong/event message, in tick order."""
-    events = []
-    for rec in read_messages(path, topics=[c.EVENT_TOPIC]):
-        m = rec.message
-        values = dict(zip(m.name, m.position))
-        events.append((m.header.frame_id, values, m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec))
-    order = {"serve": 0, "hit": 1, "miss": 2, "end": 3}
-    events.sort(key=lambda e: (e[1].get("tick", 0), order.get(e[0], 9)))
-    return events
+EVENT_ORDER = {"serve": 0, "hit": 1, "miss": 2, "end": 3}  # within one tick
+
+
+def stamp_ns(msg) -> int:
+    """A stamped message's header stamp (simulated time) in integer nanoseconds."""
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def event_record(msg) -> Tuple[str, Dict[str, float], int]:
+    """(kind, counters, stamp ns) of one decoded /pong/event message."""
+    return msg.header.frame_id, dict(zip(msg.name, msg.position)), stamp_ns(msg)
+
+
+def in_tick_order(events: List[Tuple[str, Dict[str, float], int]]) -> List[Tuple[str, Dict[str, float], int]]:
+    """Events sorted by tick (arrival order across DDS writers is not the game's order)."""
+    return sorted(events, key=lambda e: (e[1].get("tick", 0), EVENT_ORDER.get(e[0], 9)))
 
 
 def episodes_from_events(events) -> List[Episode]:
@@ -44,10 +49,6 @@ def episodes_from_events(events) -> List[Episode]:
             episodes.append(Episode(len(episodes), start_tick, tick, start_ns / 1e9, stamp_ns / 1e9, hits))
             start_tick = None
     return episodes
-
-
-def episodes_from_mcap(path: str) -> List[Episode]:
-    return episodes_from_events(events_from_mcap(path))
 
 
 def read_episodes_csv(path: str) -> List[Episode]:

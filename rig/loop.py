@@ -49,10 +49,12 @@ class SessionResult:
     capped: bool = False  # ended on the cap_minutes safety stop, not on its protocol
 
 
-def build_cores(cfg: SessionConfig):
+def build_cores(cfg: SessionConfig, agent: Optional[Agent] = None):
+    """Game, encoder and agent, reset from the session seed. `agent` replaces the configured one (e.g. a
+    wrapper that instruments it); it is reset with the same agent stream."""
     game = PongGame(tick_s=cfg.tick_s, miss_wait_s=miss_wait_s(cfg.condition))
     encoder = StimEncoder(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s)
-    agent = make_agent(cfg.agent, **cfg.agent_params)
+    agent = agent if agent is not None else make_agent(cfg.agent, **cfg.agent_params)
     streams = session_streams(cfg.seed)
     game.reset(rng=streams.game)
     encoder.reset(rng=streams.encoder)
@@ -74,8 +76,9 @@ def agent_answer(agent: Agent, gate: FeedbackGate, frames) -> Action:
     return action
 
 
-def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] = None) -> SessionResult:
-    game, encoder, agent = build_cores(cfg)
+def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] = None,
+                agent: Optional[Agent] = None) -> SessionResult:
+    game, encoder, agent = build_cores(cfg, agent)
     length = cfg.length
     per_episode: List[Dict[str, float]] = []
     last_diag: Dict[str, float] = {}

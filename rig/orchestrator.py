@@ -122,12 +122,11 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
         total = cfg.episodes if cfg.episodes else cfg.minutes * 60 / cfg.tick_s
         bar = ProgressBar(total, label=f"{cfg.agent} seed {cfg.seed}",
                           unit="rallies" if cfg.episodes else "ticks", enabled=progress)
-        state = {"episodes": 0, "started": False, "over": False}
+        state = {"started": False, "over": False}
 
         def on_game_line(line: str) -> None:
             if line.startswith("PROGRESS"):
                 kv = dict(item.split("=") for item in line.split()[1:])
-                state["episodes"] = int(kv["episodes"])
                 bar.update(int(kv["episodes"]) if cfg.episodes else int(kv["tick"]))
                 if on_progress:
                     on_progress(int(kv["episodes"]))
