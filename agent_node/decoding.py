@@ -6,11 +6,12 @@ told about hits and misses only through its stimulation.
 """
 from __future__ import annotations
 
+import enum
 import math
 from typing import NamedTuple, Optional
 
 from stim_encoder.encoding import (
-    ELECTRODES, KINDS, MAX_RATE_HZ, MIN_RATE_HZ, N_BALL_X_BINS, N_BALL_Y_BINS, N_PADDLE_Y_BINS, N_SENSORY, Frame,
+    ELECTRODES, MAX_RATE_HZ, MIN_RATE_HZ, N_BALL_X_BINS, N_BALL_Y_BINS, N_PADDLE_Y_BINS, N_SENSORY, Frame, FrameKind,
 )
 
 N_STATES = N_BALL_X_BINS * N_BALL_Y_BINS * N_PADDLE_Y_BINS  # 2432
@@ -39,28 +40,38 @@ class Observation(NamedTuple):
         return Observation(bx, by, py)
 
 
+class Outcome(str, enum.Enum):
+    """How a rally attempt ended, as an agent learns it: from the feedback stimulation alone."""
+
+    HIT = "hit"  # signalled by predictable stimulation
+    MISS = "miss"  # signalled by unpredictable stimulation
+
+
+OUTCOME_OF_KIND = {FrameKind.PREDICTABLE: Outcome.HIT, FrameKind.UNPREDICTABLE: Outcome.MISS}
+
+
 class Decoded(NamedTuple):
-    kind: str
+    kind: FrameKind
     observation: Optional[Observation]  # set for sensory frames only
-    outcome: Optional[str]  # 'hit' for predictable, 'miss' for unpredictable feedback, else None
+    outcome: Optional[Outcome]  # HIT for predictable, MISS for unpredictable feedback, else None
 
 
 def decode(frame: Frame) -> Decoded:
     """Decode one frame; raise DecodeError for anything malformed."""
-    if frame.kind not in KINDS:
-        raise DecodeError(f"unknown frame kind {frame.kind!r}")
+    try:
+        kind = FrameKind(frame.kind)
+    except ValueError:
+        raise DecodeError(f"unknown frame kind {frame.kind!r}") from None
     n = len(ELECTRODES)
     if not (len(frame.rate_hz) == len(frame.amplitude_mv) == len(frame.pulse_width_us) == n):
         raise DecodeError(f"a frame has {n} channels per field, got {len(frame.rate_hz)}")
     for v in frame.rate_hz + frame.amplitude_mv + frame.pulse_width_us:
         if not math.isfinite(v) or v < 0:
             raise DecodeError(f"channel value {v!r} is not a finite non-negative number")
-    if frame.kind == "predictable":
-        return Decoded(frame.kind, None, "hit")
-    if frame.kind == "unpredictable":
-        return Decoded(frame.kind, None, "miss")
-    if frame.kind == "none":
-        return Decoded(frame.kind, None, None)
+    if kind in OUTCOME_OF_KIND:
+        return Decoded(kind, None, OUTCOME_OF_KIND[kind])
+    if kind == FrameKind.NONE:
+        return Decoded(kind, None, None)
     sensory = [i for i in range(N_SENSORY) if frame.rate_hz[i] > 0]
     proprio = [i - N_SENSORY for i in range(N_SENSORY, n) if frame.rate_hz[i] > 0]
     if len(sensory) != 1 or len(proprio) != 1:
@@ -72,7 +83,7 @@ def decode(frame: Frame) -> Decoded:
     bx = int(MAX_RATE_HZ - rate)
     if not (0 <= sensory[0] < N_BALL_Y_BINS and 0 <= proprio[0] < N_PADDLE_Y_BINS):
         raise DecodeError("electrode index out of range")
-    return Decoded(frame.kind, Observation(bx, sensory[0], proprio[0]), None)
+    return Decoded(kind, Observation(bx, sensory[0], proprio[0]), None)
 
 
 class FeedbackGate:
@@ -85,11 +96,11 @@ class FeedbackGate:
     def __init__(self) -> None:
         self._in_miss = False
 
-    def outcome(self, decoded: Decoded) -> Optional[str]:
-        if decoded.outcome == "miss":
+    def outcome(self, decoded: Decoded) -> Optional[Outcome]:
+        if decoded.outcome == Outcome.MISS:
             first = not self._in_miss
             self._in_miss = True
-            return "miss" if first else None
+            return Outcome.MISS if first else None
         if decoded.outcome is None:
             self._in_miss = False
         return decoded.outcome

@@ -11,9 +11,9 @@ from rclpy.task import Future
 
 from agent_node.agents import make_agent
 from agent_node.decoding import DecodeError, FeedbackGate, decode
-from rig import contract as c
-from rig.runtime import counted_warning, drain, spin_node
-from rig.seeding import session_streams
+from rig_interfaces import contract as c
+from rig_interfaces.runtime import counted_warning, drain, spin_node
+from rig_interfaces.seeding import session_streams
 
 
 def parse_agent_params(text: str) -> dict:

@@ -4,7 +4,7 @@
     .venv/bin/python bench/bench_experiment.py --seeds 3 --run quick    # also run --preset quick for real
     .venv/bin/python bench/bench_experiment.py --run paper        # the full paper preset (hours if DP is slow)
 
-1. Per group: a fresh sweep of --seeds seeds x 70 episodes on all local cores (rig.sweep.run_sweep); from
+1. Per group: a fresh sweep of --seeds seeds x 70 episodes on all local cores (experiment.sweep.run_sweep); from
    sessions.csv, the CPU time of one session (its wall time inside its worker), sessions per second per core,
    and the sweep's own wall time.
 2. Projection of `--preset quick` (10 seeds) and `--preset paper` (100 seeds) on this machine's cores:
@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig.sweep import PAPER_GROUPS, PRESETS, SweepSpec, parse_groups, read_table, run_sweep, spec_from_preset  # noqa: E402
+from experiment.sweep import PAPER_GROUPS, PRESETS, SweepSpec, parse_groups, read_table, run_sweep, spec_from_preset  # noqa: E402
 
 
 def per_group_cost(seeds: int, episodes: int, jobs: int, out: Path, groups) -> dict:

@@ -3,7 +3,7 @@
     .venv/bin/python bench/compare_agents.py                       # the table: 20 seeds x 70 episodes
     .venv/bin/python bench/compare_agents.py --seeds 5 --agents random aif "dp:horizon=2,replan=outcome"
 
-Every agent plays the SAME seeds; the game's serves come from their own stream (rig.seeding), so seed k
+Every agent plays the SAME seeds; the game's serves come from their own stream (rig_interfaces.seeding), so seed k
 serves the same balls to every agent and differences are paired. Metric: average rally length (hits per
 rally, per-rally mean: recorder.metrics default) in minutes 0-5 and 5-20 of simulated session time.
 Printed: mean +- SEM over seeds, the paired difference to random (mean +- SEM, and how many seeds the agent

@@ -15,9 +15,9 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from pong_game_node.game import Action, Phase, PongGame, SessionLength
-from rig import contract as c
-from rig.runtime import counted_warning, drain, spin_node
-from rig.seeding import session_streams
+from rig_interfaces import contract as c
+from rig_interfaces.runtime import counted_warning, drain, spin_node
+from rig_interfaces.seeding import session_streams
 from stim_encoder.encoding import miss_wait_s
 
 EPISODE_COLUMNS = ("episode", "start_s", "end_s", "start_tick", "end_tick", "hits", "ace", "long")

@@ -11,7 +11,7 @@ from pong_game_node.game import Episode
 from recorder.episodes import episodes_from_events, event_record, in_tick_order, stamp_ns
 from recorder.mcap_io import file_is_complete, read_messages
 from recorder.metrics import session_metrics
-from rig import contract as c
+from rig_interfaces import contract as c
 
 
 @dataclass

@@ -13,8 +13,8 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
 from recorder.mcap_io import McapRos2Writer
-from rig import contract as c
-from rig.runtime import spin_node
+from rig_interfaces import contract as c
+from rig_interfaces.runtime import spin_node
 
 
 class RecorderNode(Node):

@@ -14,8 +14,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from recorder.mcap_io import file_is_complete
-from rig import contract as c
-from rig.runtime import drain
+from rig_interfaces import contract as c
+from rig_interfaces.runtime import drain
 
 
 class RawRecord(NamedTuple):
@@ -97,7 +97,7 @@ class ReplayNode(Node):
 
 
 def main(args=None) -> int:
-    from rig.runtime import spin_node
+    from rig_interfaces.runtime import spin_node
 
     return spin_node(ReplayNode, args)
 

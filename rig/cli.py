@@ -186,7 +186,7 @@ def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -
     """Run one rig node in the foreground on loopback-only DDS; Ctrl-C reaches it and it closes cleanly."""
     import subprocess
 
-    from rig.dds import lease_domain, loopback_env
+    from rig_interfaces.dds import lease_domain, loopback_env
     from rig.orchestrator import ros_args
 
     if domain_id is None:
@@ -218,8 +218,8 @@ def cmd_info(args) -> int:
     from importlib import metadata
 
     from agent_node.agents import AGENTS
-    from rig import contract as c
-    from rig.dds import PROFILE
+    from rig_interfaces import contract as c
+    from rig_interfaces.dds import PROFILE
     from stim_encoder.encoding import CONDITIONS
 
     for dist in ("dishbrain-rig", "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "numpy", "mcap",

@@ -36,7 +36,7 @@ Non-default --timing / --aggregation write report-<timing>-<aggregation>.md besi
 
 
 def _groups(text: str):
-    from rig.sweep import SweepError, parse_groups
+    from experiment.sweep import SweepError, parse_groups
 
     try:
         parse_groups(text)  # validate now, for the error message; build later, with --dp-replan
@@ -48,7 +48,7 @@ def _groups(text: str):
 def add_parsers(sub) -> None:
     """Add `experiment` and `report` to rig's subparsers (and to its {a,b,...} metavar, if it lists them)."""
     from recorder.metrics import AGGREGATIONS, TIMINGS
-    from rig.sweep import PRESETS, VIAS
+    from experiment.sweep import PRESETS, VIAS
     from stim_encoder.encoding import CONDITIONS
 
     ex = sub.add_parser("experiment", help="run the paper's sweep of groups x seeds (cached, parallel)",
@@ -91,7 +91,7 @@ def add_parsers(sub) -> None:
 
 
 def cmd_experiment(args) -> int:
-    from rig.sweep import SweepError, run_sweep, spec_from_preset
+    from experiment.sweep import SweepError, run_sweep, spec_from_preset
 
     try:
         spec = spec_from_preset(args.preset, groups=args.groups, seeds=args.seeds, first_seed=args.first_seed,
@@ -124,7 +124,7 @@ def cmd_experiment(args) -> int:
         print(f"  ... {len(res.failures) - 20} more in {args.out / 'failures.csv'}")
     print(f"tables: {args.out}/rallies.csv, diagnostics.csv, sessions.csv, failures.csv, config.json")
     if args.report:
-        from recorder.report import write_report
+        from experiment.report import write_report
 
         print(f"report: {write_report(args.out)}")
     else:
@@ -133,7 +133,7 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from recorder.report import ReportError, write_report
+    from experiment.report import ReportError, write_report
 
     try:
         path = write_report(args.dir, timing=args.timing, aggregation=args.aggregation)

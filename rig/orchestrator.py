@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from rig.dds import PROFILE, lease_domain, loopback_env
+from rig_interfaces.dds import PROFILE, lease_domain, loopback_env
 from rig.loop import SessionConfig
 from rig.progress import ProgressBar
 

@@ -7,7 +7,7 @@ Electrodes (16 channels in every frame):
 Codes (one sensory frame per RALLY tick):
     ball y      -> PLACE code: only electrode s[ball_y_bin] is stimulated        (8 bins over 0-600 px)
     ball x      -> RATE code on that electrode: 38 rates 4-41 Hz, 1 Hz apart     (38 bins over 0-600 px)
-                   Assumption (PROTOCOL.md): the nearer the ball to the paddle, the higher the rate,
+                   Assumption (docs/rig.md, "Sensory code"): the nearer the ball to the paddle, the higher the rate,
                    so ball_x_bin 0 (x < 15.8 px) -> 41 Hz and ball_x_bin 37 -> 4 Hz.
     paddle y    -> PLACE code: only electrode p[paddle_y_bin] is stimulated, at `proprio_rate_hz`
                    (8 bins over the whole field, aligned with the ball-y bins, so "paddle bin = ball bin"
@@ -19,7 +19,7 @@ Feedback (the rig's):
     miss -> UNPREDICTABLE: 5 Hz for 4 s at 150 mV, each pulse on a sensory electrode drawn at random from the
             encoder's own generator (one frame per pulse, at the tick the pulse falls in)
 
-Conditions of the biological study (what changes):
+Conditions of the biological study (`Condition`; what changes):
     stimulus     the above (default)
     silent       no hit feedback; the miss stimulation is replaced by silence of equal length
     no-feedback  ball input only: no feedback, and no 4 s feedback period before the serve pause
@@ -32,13 +32,14 @@ going (a refused feedback frame is simply not sent).
 """
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from typing import List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
-from pong_game_node.game import FIELD_HEIGHT, FIELD_WIDTH, Event, GameState, Phase
+from pong_game_node.game import DEFAULT_TICK_S, FIELD_HEIGHT, FIELD_WIDTH, Event, GameState, Phase
 
 N_SENSORY = 8
 N_PROPRIO = 8
@@ -50,18 +51,58 @@ ELECTRODES: Tuple[str, ...] = tuple(f"s{i}" for i in range(N_SENSORY)) + tuple(f
 MIN_RATE_HZ = 4.0
 MAX_RATE_HZ = MIN_RATE_HZ + N_BALL_X_BINS - 1  # 41 Hz
 
-SENSORY_AMPLITUDE_MV = 75.0
-PULSE_WIDTH_US = 200.0  # per phase of the biphasic pulse
-PROPRIO_RATE_HZ = 20.0  # not given by the paper or the rig notes: a documented choice
-HIT_RATE_HZ = 100.0
-HIT_DURATION_S = 0.1
-MISS_RATE_HZ = 5.0
-MISS_DURATION_S = 4.0
-MISS_AMPLITUDE_MV = 150.0
-SERVE_PAUSE_S = 5.7  # after the 4 s miss feedback: the rig's 9.71 s from a miss to the next serve
 
-KINDS = ("sensory", "predictable", "unpredictable", "none")
-CONDITIONS = ("stimulus", "silent", "no-feedback", "rest")
+
+class FrameKind(str, enum.Enum):
+    """What a frame is (its header.frame_id on /stim/frame)."""
+
+    SENSORY = "sensory"  # the game state of one RALLY tick: place + rate code and the paddle's place code
+    PREDICTABLE = "predictable"  # hit feedback
+    UNPREDICTABLE = "unpredictable"  # one pulse of the miss feedback
+    NONE = "none"  # a RALLY tick with no sensory input (rest condition, or a refused sensory frame)
+
+
+class Condition(str, enum.Enum):
+    """The conditions of the biological study that change what is delivered."""
+
+    STIMULUS = "stimulus"
+    SILENT = "silent"
+    NO_FEEDBACK = "no-feedback"
+    REST = "rest"
+
+
+KINDS = tuple(k.value for k in FrameKind)
+CONDITIONS = tuple(c.value for c in Condition)
+
+
+@dataclass(frozen=True)
+class StimulusCode:
+    """The stimulation parameters of the rig (docs/rig.md, "Stimulation"): amplitudes (mV), rates (Hz), pulse
+    width (us per phase of the biphasic pulse) and the timing of the miss feedback (s)."""
+
+    sensory_amplitude_mv: float = 75.0
+    pulse_width_us: float = 200.0
+    proprio_rate_hz: float = 20.0  # not given by the paper or the rig notes: a documented choice
+    hit_rate_hz: float = 100.0  # the predictable burst: all sensory electrodes, 100 ms
+    miss_rate_hz: float = 5.0
+    miss_duration_s: float = 4.0
+    miss_amplitude_mv: float = 150.0
+    serve_pause_s: float = 5.7  # after the 4 s of miss feedback: the rig's 9.71 s from a miss to the next serve
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"stimulus {name} must be a finite number >= 0, got {value!r}")
+        if not self.miss_rate_hz > 0:
+            raise ValueError(f"stimulus miss_rate_hz must be > 0, got {self.miss_rate_hz!r}")
+
+    def miss_wait_s(self, condition: "Condition | str") -> float:
+        """How long the game waits after a miss before it serves: the feedback period (silent under
+        `silent`), then the pause; `no-feedback` has no feedback period."""
+        condition = check_condition(condition)
+        if condition == Condition.NO_FEEDBACK:
+            return self.serve_pause_s
+        return self.miss_duration_s + self.serve_pause_s
 
 
 def ball_x_bin(x: float) -> int:
@@ -82,16 +123,11 @@ def rate_for_ball_x_bin(bin_x: int) -> float:
     return MAX_RATE_HZ - bin_x
 
 
-def miss_wait_s(condition: str, feedback_s: float = MISS_DURATION_S, pause_s: float = SERVE_PAUSE_S) -> float:
-    """How long the game waits after a miss before it serves, per condition."""
-    check_condition(condition)
-    return pause_s if condition == "no-feedback" else feedback_s + pause_s
-
-
-def check_condition(condition: str) -> str:
-    if condition not in CONDITIONS:
-        raise ValueError(f"unknown condition {condition!r}; choose one of {', '.join(CONDITIONS)}")
-    return condition
+def check_condition(condition: "Condition | str") -> Condition:
+    try:
+        return Condition(condition)
+    except ValueError:
+        raise ValueError(f"unknown condition {condition!r}; choose one of {', '.join(CONDITIONS)}") from None
 
 
 @dataclass(frozen=True)
@@ -99,33 +135,52 @@ class Frame:
     """Stimulation for one tick window (or one feedback burst / pulse), per electrode in ELECTRODES order."""
 
     tick: int
-    kind: str
+    kind: FrameKind
     rate_hz: Tuple[float, ...]
     amplitude_mv: Tuple[float, ...]
     pulse_width_us: Tuple[float, ...]
 
     @staticmethod
-    def empty(tick: int, kind: str = "none") -> "Frame":
+    def empty(tick: int, kind: FrameKind = FrameKind.NONE) -> "Frame":
         zeros = (0.0,) * len(ELECTRODES)
         return Frame(tick, kind, zeros, zeros, zeros)
 
     @staticmethod
-    def from_channels(tick: int, kind: str, channels: dict) -> "Frame":
+    def from_channels(tick: int, kind: FrameKind, channels: dict) -> "Frame":
         """channels: electrode name -> (rate Hz, amplitude mV, pulse width us); others stay silent."""
         rate, amp, width = [0.0] * len(ELECTRODES), [0.0] * len(ELECTRODES), [0.0] * len(ELECTRODES)
         for name, (r, a, w) in channels.items():
             i = ELECTRODES.index(name)
             rate[i], amp[i], width[i] = float(r), float(a), float(w)
-        return Frame(tick, kind, tuple(rate), tuple(amp), tuple(width))
+        return Frame(tick, FrameKind(kind), tuple(rate), tuple(amp), tuple(width))
+
+
+class _RigMaxima(NamedTuple):
+    max_amplitude_mv: float
+    max_rate_hz: float
+    max_pulse_width_us: float
+
+
+# The strongest stimulation the rig delivers (docs/rig.md, "Stimulation"): the miss feedback's 150 mV, the hit
+# burst's 100 Hz, 200 us per phase. No envelope may allow more; this is the one place these maxima are stated.
+RIG_MAXIMA = _RigMaxima(max_amplitude_mv=150.0, max_rate_hz=100.0, max_pulse_width_us=200.0)
 
 
 @dataclass(frozen=True)
 class SafetyEnvelope:
-    """Hard limits on every emitted channel. Defaults are the rig's own maxima: nothing stronger goes out."""
+    """Hard limits on every emitted channel. Defaults are the rig's own maxima (RIG_MAXIMA): a limit can be
+    lowered, never raised above them, and must be a finite number > 0."""
 
-    max_amplitude_mv: float = 150.0
-    max_rate_hz: float = 100.0
-    max_pulse_width_us: float = 200.0
+    max_amplitude_mv: float = RIG_MAXIMA.max_amplitude_mv
+    max_rate_hz: float = RIG_MAXIMA.max_rate_hz
+    max_pulse_width_us: float = RIG_MAXIMA.max_pulse_width_us
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            top = getattr(RIG_MAXIMA, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or not 0 < value <= top:
+                raise ValueError(f"safety limit {name} must be a finite number in (0, {top:g}], got {value!r}")
 
     def violation(self, frame: Frame) -> Optional[str]:
         """None if the frame is inside the envelope, else a one-line reason."""
@@ -146,19 +201,13 @@ class SafetyEnvelope:
 class StimEncoder:
     """Turns each GameState into the frames the rig would deliver. Owns its generator (miss electrodes)."""
 
-    condition: str = "stimulus"
+    condition: Condition = Condition.STIMULUS
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
-    tick_s: float = 0.06
-    sensory_amplitude_mv: float = SENSORY_AMPLITUDE_MV
-    pulse_width_us: float = PULSE_WIDTH_US
-    proprio_rate_hz: float = PROPRIO_RATE_HZ
-    hit_rate_hz: float = HIT_RATE_HZ
-    miss_rate_hz: float = MISS_RATE_HZ
-    miss_duration_s: float = MISS_DURATION_S
-    miss_amplitude_mv: float = MISS_AMPLITUDE_MV
+    tick_s: float = DEFAULT_TICK_S
+    code: StimulusCode = field(default_factory=StimulusCode)
 
     def __post_init__(self) -> None:
-        check_condition(self.condition)
+        self.condition = check_condition(self.condition)
         self.refused = 0
         self.last_refusal: Optional[str] = None
         self._rng = np.random.default_rng()
@@ -173,13 +222,14 @@ class StimEncoder:
     def encode(self, state: GameState) -> List[Frame]:
         """All frames for this tick, in delivery order. The last frame of a RALLY tick is the one to answer."""
         frames: List[Frame] = []
-        feedback = self.condition == "stimulus"
+        code = self.code
+        feedback = self.condition == Condition.STIMULUS
         if state.phase == Phase.RALLY:
             if state.event == Event.SERVE:
                 self._pulses = {}  # a wait cut short by configuration drops its unsent pulses
             if state.event == Event.HIT and feedback:
                 frames.append(self._hit_frame(state.tick))
-            if self.condition == "rest":
+            if self.condition == Condition.REST:
                 frames.append(Frame.empty(state.tick))
             else:
                 frames.append(self.sensory_frame(state))
@@ -187,27 +237,29 @@ class StimEncoder:
             if state.event == Event.MISS and feedback:
                 self._schedule_miss_pulses(state.tick)
             for electrode in self._pulses.pop(state.tick, []):
-                frames.append(Frame.from_channels(state.tick, "unpredictable", {
-                    f"s{electrode}": (self.miss_rate_hz, self.miss_amplitude_mv, self.pulse_width_us)}))
+                frames.append(Frame.from_channels(state.tick, FrameKind.UNPREDICTABLE, {
+                    f"s{electrode}": (code.miss_rate_hz, code.miss_amplitude_mv, code.pulse_width_us)}))
         checked = (self._within_envelope(f) for f in frames)
         return [f for f in checked if f is not None]
 
     def sensory_frame(self, state: GameState) -> Frame:
         by, bx, py = ball_y_bin(state.ball_y), ball_x_bin(state.ball_x), paddle_y_bin(state.paddle_y)
-        return Frame.from_channels(state.tick, "sensory", {
-            f"s{by}": (rate_for_ball_x_bin(bx), self.sensory_amplitude_mv, self.pulse_width_us),
-            f"p{py}": (self.proprio_rate_hz, self.sensory_amplitude_mv, self.pulse_width_us),
+        code = self.code
+        return Frame.from_channels(state.tick, FrameKind.SENSORY, {
+            f"s{by}": (rate_for_ball_x_bin(bx), code.sensory_amplitude_mv, code.pulse_width_us),
+            f"p{py}": (code.proprio_rate_hz, code.sensory_amplitude_mv, code.pulse_width_us),
         })
 
     def _hit_frame(self, tick: int) -> Frame:
-        return Frame.from_channels(tick, "predictable", {
-            f"s{i}": (self.hit_rate_hz, self.sensory_amplitude_mv, self.pulse_width_us) for i in range(N_SENSORY)})
+        code = self.code
+        return Frame.from_channels(tick, FrameKind.PREDICTABLE, {
+            f"s{i}": (code.hit_rate_hz, code.sensory_amplitude_mv, code.pulse_width_us) for i in range(N_SENSORY)})
 
     def _schedule_miss_pulses(self, miss_tick: int) -> None:
-        n_pulses = int(round(self.miss_duration_s * self.miss_rate_hz))
+        n_pulses = int(round(self.code.miss_duration_s * self.code.miss_rate_hz))
         electrodes = self._rng.integers(0, N_SENSORY, size=n_pulses)
         for i, e in enumerate(electrodes):
-            tick = miss_tick + int(round(i / self.miss_rate_hz / self.tick_s))
+            tick = miss_tick + int(round(i / self.code.miss_rate_hz / self.tick_s))
             self._pulses.setdefault(tick, []).append(int(e))
 
     def _within_envelope(self, frame: Frame) -> Optional[Frame]:
@@ -217,7 +269,7 @@ class StimEncoder:
             return frame
         self.refused += 1
         self.last_refusal = f"refused {frame.kind} frame at tick {frame.tick}: {reason}"
-        return Frame.empty(frame.tick) if frame.kind == "sensory" else None
+        return Frame.empty(frame.tick) if frame.kind == FrameKind.SENSORY else None
 
 
 def frame_channels(frame: Frame) -> Sequence[Tuple[str, float, float, float]]:

@@ -8,9 +8,9 @@ from __future__ import annotations
 from rclpy.node import Node
 from rclpy.task import Future
 
-from rig import contract as c
-from rig.runtime import counted_warning, drain, spin_node
-from rig.seeding import session_streams
+from rig_interfaces import contract as c
+from rig_interfaces.runtime import counted_warning, drain, spin_node
+from rig_interfaces.seeding import session_streams
 from stim_encoder.encoding import SafetyEnvelope, StimEncoder
 
 

@@ -12,7 +12,7 @@ import rclpy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
-from rig import contract as c
+from rig_interfaces import contract as c
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ from rclpy.serialization import serialize_message
 
 from pong_game_node.game import Action, PongGame
 from recorder.mcap_io import McapRos2Writer, file_is_complete, read_messages, ros2msg_schema
-from rig import contract as c
+from rig_interfaces import contract as c
 from stim_encoder.encoding import StimEncoder
 
 CLOCK = c.SimClock(0.06)

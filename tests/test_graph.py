@@ -13,8 +13,8 @@ import pytest
 from recorder.analysis import read_session_log
 from recorder.episodes import read_episodes_csv
 from recorder.mcap_io import file_is_complete, read_messages
-from rig import contract as c
-from rig.dds import lease_domain, loopback_env
+from rig_interfaces import contract as c
+from rig_interfaces.dds import lease_domain, loopback_env
 from rig.loop import SessionConfig, run_session
 from rig.orchestrator import run_graph
 from rig.session import episode_keys, run_graph_session

@@ -10,8 +10,8 @@ import pytest
 
 from recorder.analysis import read_session_log
 from recorder.mcap_io import read_messages
-from rig import contract as c
-from rig.contract import action_from_cmd
+from rig_interfaces import contract as c
+from rig_interfaces.contract import action_from_cmd
 from rig.loop import SessionConfig, run_session
 from rig.session import episode_keys, run_graph_session
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from recorder.replay import raw_records
-from rig.dds import lease_domain, loopback_env
+from rig_interfaces.dds import lease_domain, loopback_env
 from rig.loop import SessionConfig
 from rig.orchestrator import ros_args
 from rig.session import run_graph_session

@@ -6,9 +6,9 @@ import statistics
 import pytest
 from scipy import stats as sps
 
-from recorder.report import ReportError, write_report
+from experiment.report import ReportError, write_report
 from rig.loop import SessionConfig, run_session
-from rig.sweep import SweepSpec, parse_groups, run_sweep
+from experiment.sweep import SweepSpec, parse_groups, run_sweep
 
 EPISODES, SEEDS = 10, (0, 1, 2, 3, 4)
 GROUPS = {"random": ("random", {}), "CFL-2": ("cfl", {"memory": 2}), "AIF-1": ("aif", {})}

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from recorder import stats
+from experiment import stats
 
 
 def test_sem_by_hand():

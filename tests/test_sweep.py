@@ -6,7 +6,7 @@ import os
 import pytest
 
 from rig.loop import SessionConfig, run_session
-from rig.sweep import (Group, SweepError, SweepSpec, cache_path, nte, parse_group, parse_groups, read_table,
+from experiment.sweep import (Group, SweepError, SweepSpec, cache_path, nte, parse_group, parse_groups, read_table,
                        run_sweep, spec_from_preset)
 
 EPISODES = 8

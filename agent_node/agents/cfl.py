@@ -34,7 +34,7 @@ import numpy as np
 from agent_node.agents.base import ACTIONS, Agent
 from agent_node.agents.model import N_ACTIONS, N_STATES, sample_categorical
 from agent_node.agents.params import as_bool, as_choice, as_float, as_int
-from agent_node.decoding import Observation
+from agent_node.decoding import Observation, Outcome
 from pong_game_node.game import Action
 
 GAMMA_PRIOR = 0.55  # paper eq. gamma-prior
@@ -60,7 +60,7 @@ class CflAgent(Agent):
     name = "cfl"
 
     def __init__(self, memory: int = 1, gamma_prior: float = GAMMA_PRIOR, gamma_hit: float = 0.5,
-                 gamma_miss: float = 0.5, gamma_rule: str = "step", gamma_clip=0, cl_prior: float = 1.0,
+                 gamma_miss: float = 0.5, gamma_rule: str = "step", gamma_clip: bool = False, cl_prior: float = 1.0,
                  cl_floor: float = 0.01) -> None:
         super().__init__()
         self.memory = as_int("memory", memory, lo=1)
@@ -105,9 +105,9 @@ class CflAgent(Agent):
 
     def update_gamma(self, outcome: str) -> None:
         if self.gamma_clip:
-            self.gamma = 0.0 if outcome == "hit" else 1.0
+            self.gamma = 0.0 if outcome == Outcome.HIT else 1.0
             return
-        if outcome == "hit":
+        if outcome == Outcome.HIT:
             if self.gamma_rule == "paper":
                 step = 1.0 / max(self._tick - self._attempt_start, 1)  # 1 / (T_goal - t)
             else:
@@ -117,7 +117,7 @@ class CflAgent(Agent):
             self.gamma = min(max(self.gamma + self.gamma_miss, 0.0), 1.0)
 
     def learn(self, outcome: str) -> None:
-        if outcome not in ("hit", "miss"):
+        if outcome not in (Outcome.HIT, Outcome.MISS):
             raise ValueError(f"outcome must be 'hit' or 'miss', got {outcome!r}")
         self.update_gamma(outcome)
         pairs = list(self._memory)

@@ -28,6 +28,7 @@ import numpy as np
 from agent_node.agents.model import FactorisedB, OneStepRisk, dpefe_plan, risk_all_states, softmax3
 from agent_node.agents.model_agent import ModelBasedAgent
 from agent_node.agents.params import as_float, as_int
+from agent_node.decoding import Outcome
 
 
 class DpAgent(ModelBasedAgent):
@@ -37,7 +38,7 @@ class DpAgent(ModelBasedAgent):
 
     name = "dp"
 
-    def __init__(self, horizon: int = 2, plan_precision: float = 1.0, replan="change", **model) -> None:
+    def __init__(self, horizon: int = 2, plan_precision: float = 1.0, replan: str = "change", **model) -> None:
         self.horizon = as_int("horizon", horizon, lo=1)
         self.plan_precision = as_float("plan_precision", plan_precision, lo=0.0)
         if str(replan) in ("change", "outcome"):
@@ -111,5 +112,5 @@ class DpAgent(ModelBasedAgent):
         return softmax3(self.G[:, s].tolist(), self.precision, self.log_E)
 
     def on_outcome(self, outcome: str) -> None:
-        if outcome == "miss":
+        if outcome == Outcome.MISS:
             self._new_rally = True

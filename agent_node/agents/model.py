@@ -23,6 +23,8 @@ from typing import Sequence, Tuple
 
 import numpy as np
 
+from agent_node.decoding import Outcome
+
 N_BALL_X = 38
 N_BALL_Y = 8
 N_PADDLE_Y = 8
@@ -418,11 +420,11 @@ class Preferences:
 
     def update(self, states: Sequence[int], outcome: str) -> None:
         """Apply the rule to the windowed states (joint indices), most recent last."""
-        if outcome not in ("hit", "miss"):
+        if outcome not in (Outcome.HIT, Outcome.MISS):
             raise ValueError(f"outcome must be 'hit' or 'miss', got {outcome!r}")
         if not states or self.rate == 0:
             return
-        sign = self.rate if outcome == "hit" else -self.rate
+        sign = self.rate if outcome == Outcome.HIT else -self.rate
         for s in list(states)[-self.window:]:
             if self.kind == "joint":
                 self.log_pref[0][s] += sign

@@ -24,7 +24,7 @@ import numpy as np
 from agent_node.agents.base import ACTIONS, Agent
 from agent_node.agents.model import N_ACTIONS, FactorisedB, Preferences, sample_categorical
 from agent_node.agents.params import as_choice, as_float, as_int
-from agent_node.decoding import Observation
+from agent_node.decoding import Observation, Outcome
 from pong_game_node.game import Action
 
 DIAGNOSTIC_KEYS = ("p_up", "p_down", "p_stay", "gamma", "te_b", "te_c", "te_cl", "plan_ms")
@@ -81,7 +81,7 @@ class ModelBasedAgent(Agent):
     def learn(self, outcome: str) -> None:
         self.prefs.update(list(self._window), outcome)
         self._window.clear()  # each observed state is credited to at most one outcome
-        if outcome == "miss":
+        if outcome == Outcome.MISS:
             self._prev = None
         self.on_outcome(outcome)
 

@@ -21,7 +21,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from pong_game_node.game import Episode
-from recorder import stats
+from experiment import stats
 from recorder.metrics import AGGREGATIONS, TIMINGS, window_metrics
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,0 +1,140 @@
+"""One typed session configuration, its defaults stated once, and the cores built from it.
+
+Every node of the graph and the in-process loop build their cores with the same functions below
+(`build_game`, `build_encoder`, `build_agent`, and `cfg.length`) from the same SessionConfig, so a setting
+cannot exist in one place and not the other. In the graph the configuration travels as typed ROS parameters
+(`to_parameters` / `from_parameters`: ints as ints, floats as doubles, strings as strings; agent parameters as
+`agent.<name>`, typed by their defaults), and each node reports the digest of the configuration it rebuilt
+(`digest`), which the orchestrator compares with its own.
+
+    parameter                     type    meaning (default)
+    seed                          int     every random stream derives from it (0)
+    agent                         str     random | aif | dp | cfl (random)
+    agent.<name>                  typed   the agent's own parameters (agent_node.agents.agent_parameters)
+    condition                     str     stimulus | silent | no-feedback | rest (stimulus)
+    episodes                      int     rallies to play; 0 = no rally limit (70)
+    minutes                       double  simulated minutes to play; 0 = no time limit (0)
+    cap_minutes                   double  safety stop whatever happens (120)
+    tick_s                        double  simulated seconds per engine step (0.06)
+    envelope.<limit>              double  safety envelope: max_amplitude_mv, max_rate_hz, max_pulse_width_us
+    stimulus.<field>              double  the stimulation code (stim_encoder.encoding.StimulusCode)
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Dict, Mapping, Optional
+
+from agent_node.agents import Agent, agent_parameters, make_agent, typed_agent_param
+from pong_game_node.game import DEFAULT_TICK_S, PongGame, SessionLength
+from rig_interfaces.seeding import session_streams
+from stim_encoder.encoding import Condition, SafetyEnvelope, StimEncoder, StimulusCode, check_condition
+
+AGENT_PREFIX = "agent."
+ENVELOPE_PREFIX = "envelope."
+STIMULUS_PREFIX = "stimulus."
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Everything a session's outcome depends on. Agent parameters are kept typed and only where they differ
+    from the agent's defaults, so two configurations that play the same session compare equal."""
+
+    seed: int = 0
+    agent: str = "random"
+    agent_params: Mapping[str, object] = field(default_factory=dict)
+    condition: Condition = Condition.STIMULUS
+    episodes: Optional[int] = 70
+    minutes: Optional[float] = None
+    cap_minutes: float = 120.0
+    tick_s: float = DEFAULT_TICK_S
+    envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
+    stimulus: StimulusCode = field(default_factory=StimulusCode)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not (isinstance(self.tick_s, (int, float)) and math.isfinite(self.tick_s) and self.tick_s > 0):
+            raise ValueError(f"tick_s must be a finite number > 0, got {self.tick_s!r}")
+        object.__setattr__(self, "condition", check_condition(self.condition))
+        defaults = agent_parameters(self.agent)  # also refuses an unknown agent
+        typed = {k: typed_agent_param(self.agent, k, v) for k, v in dict(self.agent_params).items()}
+        object.__setattr__(self, "agent_params", {k: typed[k] for k in sorted(typed) if typed[k] != defaults[k]})
+        self.length  # refuses a session without an end
+        make_agent(self.agent, **self.agent_params)  # refuses values the agent does not accept, with its message
+
+    @property
+    def length(self) -> SessionLength:
+        return SessionLength(self.episodes, self.minutes, self.cap_minutes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["condition"] = self.condition.value
+        return d
+
+    @staticmethod
+    def from_dict(d: Mapping) -> "SessionConfig":
+        d = dict(d)
+        return SessionConfig(**dict(d, envelope=SafetyEnvelope(**d.get("envelope", {})),
+                                    stimulus=StimulusCode(**d.get("stimulus", {}))))
+
+    def digest(self) -> str:
+        """A short hash of the whole configuration: equal digests, equal sessions."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------------------------------ ROS parameters
+def parameter_defaults(agent: str = "random") -> Dict[str, object]:
+    """Every parameter a node declares, with the default that gives it its type."""
+    base = SessionConfig(agent=agent)
+    return to_parameters(base, all_agent_params=True)
+
+
+def to_parameters(cfg: SessionConfig, all_agent_params: bool = False) -> Dict[str, object]:
+    """The configuration as typed ROS parameter values (None has no ROS type: 0 means 'no limit')."""
+    params: Dict[str, object] = {
+        "seed": cfg.seed, "agent": cfg.agent, "condition": cfg.condition.value,
+        "episodes": int(cfg.episodes or 0), "minutes": float(cfg.minutes or 0.0),
+        "cap_minutes": float(cfg.cap_minutes), "tick_s": float(cfg.tick_s),
+    }
+    params.update({ENVELOPE_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.envelope).items()})
+    params.update({STIMULUS_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.stimulus).items()})
+    agent = dict(agent_parameters(cfg.agent), **cfg.agent_params) if all_agent_params else cfg.agent_params
+    params.update({AGENT_PREFIX + k: v for k, v in agent.items()})
+    return params
+
+
+def from_parameters(values: Mapping[str, object]) -> SessionConfig:
+    """The inverse of to_parameters (missing entries take their defaults)."""
+    def section(prefix):
+        return {k[len(prefix):]: v for k, v in values.items() if k.startswith(prefix)}
+
+    return SessionConfig(
+        seed=int(values.get("seed", 0)), agent=str(values.get("agent", "random")),
+        agent_params=section(AGENT_PREFIX), condition=str(values.get("condition", Condition.STIMULUS.value)),
+        episodes=int(values.get("episodes", 70)) or None, minutes=float(values.get("minutes", 0.0)) or None,
+        cap_minutes=float(values.get("cap_minutes", 120.0)), tick_s=float(values.get("tick_s", DEFAULT_TICK_S)),
+        envelope=SafetyEnvelope(**section(ENVELOPE_PREFIX)), stimulus=StimulusCode(**section(STIMULUS_PREFIX)))
+
+
+# ------------------------------------------------------------------------------------------ the cores
+def build_game(cfg: SessionConfig) -> PongGame:
+    game = PongGame(tick_s=cfg.tick_s, miss_wait_s=cfg.stimulus.miss_wait_s(cfg.condition))
+    game.reset(rng=session_streams(cfg.seed).game)
+    return game
+
+
+def build_encoder(cfg: SessionConfig) -> StimEncoder:
+    encoder = StimEncoder(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s, code=cfg.stimulus)
+    encoder.reset(rng=session_streams(cfg.seed).encoder)
+    return encoder
+
+
+def build_agent(cfg: SessionConfig, agent: Optional[Agent] = None) -> Agent:
+    """The configured agent (or `agent`, e.g. an instrumented wrapper), reset with the session's agent stream."""
+    agent = agent if agent is not None else make_agent(cfg.agent, **cfg.agent_params)
+    agent.reset(session_streams(cfg.seed).agent)
+    return agent

@@ -1,0 +1,289 @@
+"""The topic contract: every name, type, QoS, field list and vocabulary word that crosses a topic, and the
+message <-> core conversions. Every node, the recorder, the analysis and any bridge read them from here.
+
+Only common_interfaces types are used; where a topic carries named numeric channels with a stamp,
+sensor_msgs/JointState is the carrier (names + values). Stamps are SIMULATED time: tick k is stamped
+k * tick_ns exactly, so a stamp identifies its tick without any float rounding.
+
+| topic              | type                        | carries                                                          |
+|--------------------|-----------------------------|------------------------------------------------------------------|
+| /pong/state        | sensor_msgs/JointState      | name = STATE_FIELDS, position = their values (px, px/step, ...)  |
+| /pong/event        | sensor_msgs/JointState      | frame_id = an EventName, name = EVENT_FIELDS (counters)          |
+| /stim/frame        | sensor_msgs/JointState      | frame_id = a FrameKind, name = ELECTRODES, position = rate (Hz), |
+|                    |                             | velocity = amplitude (mV), effort = pulse width (us per phase)   |
+| /paddle/cmd        | geometry_msgs/TwistStamped  | stamp = stamp of the frame answered, twist.linear.y in [-1, 1]   |
+| /agent/diagnostics | sensor_msgs/JointState      | stamp = stamp of the frame answered, name = keys, position = val |
+| /clock             | rosgraph_msgs/Clock         | simulated time of the latest tick                                |
+
+The vocabulary of the domain is defined by the pure core that produces it (frame kinds, electrodes and
+conditions by the encoder, actions, phases and game events by the engine) and re-exported here, so that the
+cores stay free of ROS and of this module while every adapter reads one place. What exists only on topics
+(event names including `end`, node roles, QoS) is defined here.
+
+This module imports no rclpy (analysis and the in-process loop run without ROS); the rclpy QoS object is
+built from QOS in rig_interfaces.qos. Message classes are imported where a message is built.
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import typing
+from dataclasses import dataclass
+from typing import Dict, FrozenSet, Iterable, Optional, Tuple
+
+from pong_game_node.game import DEFAULT_TICK_S, Action, Event, GameState, Phase
+from stim_encoder.encoding import CONDITIONS, ELECTRODES, KINDS, Condition, Frame, FrameKind
+
+__all__ = ["CONDITIONS", "ELECTRODES", "KINDS", "Condition", "FrameKind", "Action", "Phase"]  # re-exported
+
+# ------------------------------------------------------------------------------------------ topics and types
+STATE_TOPIC = "/pong/state"
+EVENT_TOPIC = "/pong/event"
+FRAME_TOPIC = "/stim/frame"
+CMD_TOPIC = "/paddle/cmd"
+DIAGNOSTICS_TOPIC = "/agent/diagnostics"
+CLOCK_TOPIC = "/clock"
+
+# topic -> (ROS type name, python import path)
+TOPIC_TYPES: Dict[str, Tuple[str, str]] = {
+    STATE_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    EVENT_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    FRAME_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    CMD_TOPIC: ("geometry_msgs/msg/TwistStamped", "geometry_msgs.msg:TwistStamped"),
+    DIAGNOSTICS_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    CLOCK_TOPIC: ("rosgraph_msgs/msg/Clock", "rosgraph_msgs.msg:Clock"),
+}
+
+
+def import_type(topic: str):
+    module, cls = TOPIC_TYPES[topic][1].split(":")
+    return getattr(__import__(module, fromlist=[cls]), cls)
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """The QoS of every rig topic, as plain data (rig_interfaces.qos turns it into rclpy's QoSProfile, and
+    the recorder writes rosbag2's metadata from that object)."""
+
+    history: str = "keep_last"
+    depth: int = 1000  # absorbs the bursts of the post-miss wait (the game does not wait for the agent there)
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    liveliness: str = "automatic"
+
+
+QOS = QosSpec()
+
+
+# ------------------------------------------------------------------------------------------ node roles
+class NodeRole(str, enum.Enum):
+    """The nodes of a session, by role; the value is the ROS node name."""
+
+    GAME = "pong_game"
+    ENCODER = "stim_encoder"
+    AGENT = "agent"
+    RECORDER = "recorder"
+    REPLAY = "replay"
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    subscribes: FrozenSet[str]
+    publishes: FrozenSet[str]
+
+
+# What makes a node fill a role, whatever its name: an agent (or bridge) takes frames and sends commands.
+ROLE_ENDPOINTS: Dict[NodeRole, Endpoints] = {
+    NodeRole.ENCODER: Endpoints(frozenset({STATE_TOPIC}), frozenset({FRAME_TOPIC})),
+    NodeRole.AGENT: Endpoints(frozenset({FRAME_TOPIC}), frozenset({CMD_TOPIC})),
+    NodeRole.RECORDER: Endpoints(frozenset({STATE_TOPIC, EVENT_TOPIC, FRAME_TOPIC, CMD_TOPIC}), frozenset()),
+}
+
+
+# ------------------------------------------------------------------------------------------ events
+class EventName(str, enum.Enum):
+    """header.frame_id of /pong/event, in the order they happen within one tick."""
+
+    SERVE = "serve"
+    HIT = "hit"
+    MISS = "miss"
+    END = "end"  # once, after the last tick, with the session statistics
+
+
+EVENT_NAMES: Dict[Event, EventName] = {Event.SERVE: EventName.SERVE, Event.HIT: EventName.HIT,
+                                       Event.MISS: EventName.MISS}
+EVENT_ORDER: Dict[str, int] = {e.value: i for i, e in enumerate(EventName)}
+EVENT_FIELDS = ("tick", "rally", "rally_hits", "total_hits")
+
+
+def event_name(event: Event) -> Optional[EventName]:
+    return EVENT_NAMES.get(event)
+
+
+# ------------------------------------------------------------------------------------------ commands
+# A command's twist.linear.y in [-1, 1]: above +1/3 is UP, below -1/3 is DOWN, in between STAY, so a bridge
+# may send a continuous motor signal (e.g. normalised up-minus-down activity).
+CMD_THRESHOLD = 1.0 / 3.0
+ACTION_TO_CMD = {Action.UP: 1.0, Action.DOWN: -1.0, Action.STAY: 0.0}
+
+
+class MalformedMessage(ValueError):
+    """A message that breaks the contract. Nodes count and log these, and never crash on them."""
+
+
+@dataclass(frozen=True)
+class SimClock:
+    """Tick <-> simulated-time stamp, in integer nanoseconds."""
+
+    tick_s: float = DEFAULT_TICK_S
+
+    @property
+    def tick_ns(self) -> int:
+        return int(round(self.tick_s * 1e9))
+
+    def stamp(self, tick: int) -> Tuple[int, int]:
+        ns = tick * self.tick_ns
+        return ns // 1_000_000_000, ns % 1_000_000_000
+
+    def tick(self, sec: int, nanosec: int) -> int:
+        ns = sec * 1_000_000_000 + nanosec
+        if ns % self.tick_ns:
+            raise MalformedMessage(f"stamp {sec}.{nanosec:09d} is not on a tick of {self.tick_ns} ns")
+        return ns // self.tick_ns
+
+
+def _set_stamp(header, clock: SimClock, tick: int) -> None:
+    header.stamp.sec, header.stamp.nanosec = clock.stamp(tick)
+
+
+# ------------------------------------------------------------------------------------------ state
+# /pong/state's names are GameState's fields in declaration order, then the command latency; each value is
+# converted back with its field's type, so the list and the packing cannot drift apart.
+_STATE_TYPES = typing.get_type_hints(GameState)
+STATE_FIELDS: Tuple[str, ...] = tuple(f.name for f in dataclasses.fields(GameState)) + ("cmd_latency_ms",)
+
+
+def _from_float(name: str, kind, value: float):
+    if kind is float:
+        if not math.isfinite(value):
+            raise MalformedMessage(f"state field {name} is {value!r}: not finite")
+        return value
+    if not math.isfinite(value) or value != int(value):
+        raise MalformedMessage(f"state field {name} is {value!r}: not a whole number")
+    try:
+        return kind(int(value))  # int, Phase or Event
+    except ValueError:
+        raise MalformedMessage(f"state field {name} is {value!r}: not a valid {kind.__name__}") from None
+
+
+def state_to_msg(state: GameState, clock: SimClock, cmd_latency_ms: float = math.nan):
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    _set_stamp(msg.header, clock, state.tick)
+    msg.name = list(STATE_FIELDS)
+    msg.position = [float(getattr(state, f)) for f in STATE_FIELDS[:-1]] + [float(cmd_latency_ms)]
+    return msg
+
+
+def state_from_msg(msg) -> GameState:
+    values = _named_values(msg, STATE_FIELDS)
+    return GameState(**{f: _from_float(f, _STATE_TYPES[f], values[f]) for f in STATE_FIELDS[:-1]})
+
+
+def event_to_msg(name: EventName, clock: SimClock, tick: int, counters: Dict[str, float]):
+    """counters must hold EVENT_FIELDS; extra entries (e.g. the end-of-session statistics) are appended."""
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    _set_stamp(msg.header, clock, tick)
+    msg.header.frame_id = EventName(name).value
+    names = list(EVENT_FIELDS) + [k for k in counters if k not in EVENT_FIELDS]
+    msg.name = names
+    msg.position = [float(counters[k]) for k in names]
+    return msg
+
+
+def event_counters(state: GameState) -> Dict[str, float]:
+    return {f: getattr(state, f) for f in EVENT_FIELDS}
+
+
+def _named_values(msg, required: Iterable[str]) -> Dict[str, float]:
+    if len(msg.name) != len(msg.position):
+        raise MalformedMessage(f"{len(msg.name)} names but {len(msg.position)} values")
+    values = dict(zip(msg.name, (float(v) for v in msg.position)))
+    missing = [k for k in required if k not in values]
+    if missing:
+        raise MalformedMessage(f"missing fields {missing}")
+    return values
+
+
+# ------------------------------------------------------------------------------------------ stimulation
+def frame_to_msg(frame: Frame, clock: SimClock):
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    _set_stamp(msg.header, clock, frame.tick)
+    msg.header.frame_id = FrameKind(frame.kind).value
+    msg.name = list(ELECTRODES)
+    msg.position = list(frame.rate_hz)
+    msg.velocity = list(frame.amplitude_mv)
+    msg.effort = list(frame.pulse_width_us)
+    return msg
+
+
+def frame_from_msg(msg, clock: SimClock) -> Frame:
+    if tuple(msg.name) != ELECTRODES:
+        raise MalformedMessage(f"frame electrodes must be {','.join(ELECTRODES)}")
+    n = len(ELECTRODES)
+    if not (len(msg.position) == len(msg.velocity) == len(msg.effort) == n):
+        raise MalformedMessage(f"frame needs {n} rates, amplitudes and pulse widths")
+    try:
+        kind = FrameKind(msg.header.frame_id)
+    except ValueError:
+        raise MalformedMessage(f"unknown frame kind {msg.header.frame_id!r}") from None
+    tick = clock.tick(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    return Frame(tick, kind, tuple(float(v) for v in msg.position),
+                 tuple(float(v) for v in msg.velocity), tuple(float(v) for v in msg.effort))
+
+
+# ------------------------------------------------------------------------------------------ commands
+def cmd_to_msg(action: Action, stamp):
+    from geometry_msgs.msg import TwistStamped
+
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = Action(action).name.lower()
+    msg.twist.linear.y = ACTION_TO_CMD[Action(action)]
+    return msg
+
+
+def action_from_cmd(msg) -> Action:
+    y = msg.twist.linear.y
+    if not math.isfinite(y) or abs(y) > 1.0:
+        raise MalformedMessage(f"paddle command linear.y={y!r} outside [-1, 1]")
+    if y > CMD_THRESHOLD:
+        return Action.UP
+    if y < -CMD_THRESHOLD:
+        return Action.DOWN
+    return Action.STAY
+
+
+def diagnostics_to_msg(values: Dict[str, float], stamp):
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.header.frame_id = NodeRole.AGENT.value
+    msg.name = list(values)
+    msg.position = [float(v) for v in values.values()]
+    return msg
+
+
+def clock_to_msg(clock: SimClock, tick: int):
+    from rosgraph_msgs.msg import Clock
+
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = clock.stamp(tick)
+    return msg
