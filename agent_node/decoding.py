@@ -46,6 +46,9 @@ class Outcome(str, enum.Enum):
     HIT = "hit"  # signalled by predictable stimulation
     MISS = "miss"  # signalled by unpredictable stimulation
 
+    def __str__(self) -> str:  # the value, as on the wire
+        return self.value
+
 
 OUTCOME_OF_KIND = {FrameKind.PREDICTABLE: Outcome.HIT, FrameKind.UNPREDICTABLE: Outcome.MISS}
 

@@ -1,6 +1,6 @@
 """The rig's Pong engine: pure, seeded, no ROS.
 
-A port of the DishBrain rig's game rules (see PROTOCOL.md) written as one readable class.
+A port of the DishBrain rig's game rules (docs/rig.md, "Game engine") written as one readable class.
 
 Coordinates (px): x runs from the paddle's face (x = 0) to the far wall (x = 600); y runs from the bottom
 (y = 0) to the top (y = 600) of the field. "Up" therefore means +y. The ball is a point.

@@ -2,17 +2,14 @@
 MCAP); the in-process loop makes the same table directly."""
 from __future__ import annotations
 
-import csv
 from typing import Dict, List, Tuple
 
 from pong_game_node.game import Episode
+from rig_interfaces.contract import EVENT_ORDER, EventName
 
 
 class LogError(ValueError):
     """The log does not hold a consistent session."""
-
-
-EVENT_ORDER = {"serve": 0, "hit": 1, "miss": 2, "end": 3}  # within one tick
 
 
 def stamp_ns(msg) -> int:
@@ -36,11 +33,11 @@ def episodes_from_events(events) -> List[Episode]:
     start_tick, start_ns, hits = None, 0, 0
     for kind, values, stamp_ns in events:
         tick = int(values["tick"])
-        if kind == "serve":
+        if kind == EventName.SERVE:
             start_tick, start_ns, hits = tick, stamp_ns, 0
-        elif kind == "hit":
+        elif kind == EventName.HIT:
             hits += 1
-        elif kind == "miss":
+        elif kind == EventName.MISS:
             if start_tick is None:
                 raise LogError(f"a miss at tick {tick} without a serve before it")
             if int(values["rally_hits"]) != hits:
@@ -49,9 +46,3 @@ def episodes_from_events(events) -> List[Episode]:
             episodes.append(Episode(len(episodes), start_tick, tick, start_ns / 1e9, stamp_ns / 1e9, hits))
             start_tick = None
     return episodes
-
-
-def read_episodes_csv(path: str) -> List[Episode]:
-    with open(path, newline="") as f:
-        return [Episode(int(r["episode"]), int(r["start_tick"]), int(r["end_tick"]), float(r["start_s"]),
-                        float(r["end_s"]), int(r["hits"])) for r in csv.DictReader(f)]

@@ -15,7 +15,8 @@ from rclpy.task import Future
 
 from recorder.mcap_io import file_is_complete
 from rig_interfaces import contract as c
-from rig_interfaces.runtime import drain
+from rig_interfaces.qos import rig_qos
+from rig_interfaces.runtime import drain, spin_node
 
 
 class RawRecord(NamedTuple):
@@ -50,7 +51,7 @@ def ros_type(schema_name: str):
 
 class ReplayNode(Node):
     def __init__(self) -> None:
-        super().__init__("replay")
+        super().__init__(c.NodeRole.REPLAY.value)
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ("path", "session.mcap"), ("rate", 1.0), ("wait_s", 10.0), ("min_subscribers", 1))}
         if p["rate"] < 0:
@@ -59,7 +60,7 @@ class ReplayNode(Node):
         self.records = list(raw_records(p["path"]))
         self.finished = Future()
         self.published = 0
-        qos = c.rig_qos()
+        qos = rig_qos()
         self.pubs = {}
         for rec in self.records:
             if rec.topic not in self.pubs:
@@ -97,8 +98,6 @@ class ReplayNode(Node):
 
 
 def main(args=None) -> int:
-    from rig_interfaces.runtime import spin_node
-
     return spin_node(ReplayNode, args)
 
 

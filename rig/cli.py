@@ -19,17 +19,17 @@ from rig.argtypes import non_negative_int, positive_float, positive_int
 
 
 def _key_value(text: str):
+    """KEY=VALUE; typed later, by the chosen agent's own parameter defaults (agent_node.agents)."""
     key, sep, value = text.partition("=")
-    if not sep or not key:
+    if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE")
-    from agent_node.node import parse_agent_params
-
-    return parse_agent_params(text)
+    return key.strip(), value.strip()
 
 
 def build_parser() -> argparse.ArgumentParser:
     from agent_node.agents import AGENTS
-    from stim_encoder.encoding import CONDITIONS
+    from rig_interfaces.contract import CONDITIONS, Condition
+    from stim_encoder.encoding import RIG_MAXIMA
 
     parser = argparse.ArgumentParser(prog="rig", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -51,14 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--memory", type=positive_int, help="memory horizon T for --agent cfl")
     run.add_argument("--agent-param", type=_key_value, action="append", default=[], metavar="KEY=VALUE",
                      help="any other agent parameter (repeatable)")
-    run.add_argument("--condition", default="stimulus", choices=CONDITIONS,
+    run.add_argument("--condition", default=Condition.STIMULUS.value, choices=CONDITIONS,
                      help="the study's condition (default stimulus)")
-    run.add_argument("--max-amplitude-mv", type=positive_float, default=150.0, metavar="MV",
-                     help="safety envelope: refuse any frame above this amplitude (default 150 mV)")
-    run.add_argument("--max-rate-hz", type=positive_float, default=100.0, metavar="HZ",
-                     help="safety envelope: refuse any frame above this pulse rate (default 100 Hz)")
-    run.add_argument("--max-pulse-width-us", type=positive_float, default=200.0, metavar="US",
-                     help="safety envelope: refuse any frame above this pulse width per phase (default 200 us)")
+    for flag, limit, unit, what in (("--max-amplitude-mv", "max_amplitude_mv", "mV", "amplitude"),
+                                    ("--max-rate-hz", "max_rate_hz", "Hz", "pulse rate"),
+                                    ("--max-pulse-width-us", "max_pulse_width_us", "us", "pulse width per phase")):
+        top = getattr(RIG_MAXIMA, limit)
+        run.add_argument(flag, type=positive_float, default=top, metavar=unit.upper(),
+                         help=f"safety envelope: refuse any frame above this {what} (default and maximum: the "
+                              f"rig's {top:g} {unit}; it can be lowered, never raised)")
     run.add_argument("--out", type=Path, default=None, help="session folder (default runs/<time>-<agent>-s<seed>)")
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
@@ -109,32 +110,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args) -> int:
-    from rig.loop import SessionConfig
+    from agent_node.agents import typed_agent_param
     from rig.session import run_graph_session, run_inprocess_session, summary_text
-
-    params = {}
-    for kv in args.agent_param:
-        params.update(kv)
-    if args.horizon is not None:
-        if args.agent != "dp":
-            raise SystemExit("rig run: error: --horizon is for --agent dp")
-        params["horizon"] = args.horizon
-    if args.memory is not None:
-        if args.agent != "cfl":
-            raise SystemExit("rig run: error: --memory is for --agent cfl")
-        params["memory"] = args.memory
-    episodes = args.episodes if args.episodes or args.minutes else 70
+    from rig_interfaces.config import SessionConfig
     from stim_encoder.encoding import SafetyEnvelope
 
-    envelope = SafetyEnvelope(args.max_amplitude_mv, args.max_rate_hz, args.max_pulse_width_us)
-    cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
-                        episodes=episodes, minutes=args.minutes, envelope=envelope)
-    try:
-        from agent_node.agents import make_agent
+    def fail(text: str):
+        raise SystemExit(f"rig run: error: {text}")
 
-        make_agent(cfg.agent, **cfg.agent_params)
+    try:
+        params = {key: typed_agent_param(args.agent, key, value) for key, value in args.agent_param}
+        for flag, key, agent in (("--horizon", "horizon", "dp"), ("--memory", "memory", "cfl")):
+            if getattr(args, key) is not None:
+                if args.agent != agent:
+                    fail(f"{flag} is for --agent {agent}")
+                params[key] = getattr(args, key)
+        envelope = SafetyEnvelope(args.max_amplitude_mv, args.max_rate_hz, args.max_pulse_width_us)
+        cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
+                            episodes=args.episodes if args.episodes or args.minutes else 70,
+                            minutes=args.minutes, envelope=envelope)
     except ValueError as exc:
-        raise SystemExit(f"rig run: error: {exc}")
+        fail(str(exc))
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"
     if args.in_process:
         if args.realtime:
@@ -186,8 +182,8 @@ def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -
     """Run one rig node in the foreground on loopback-only DDS; Ctrl-C reaches it and it closes cleanly."""
     import subprocess
 
-    from rig_interfaces.dds import lease_domain, loopback_env
     from rig.orchestrator import ros_args
+    from rig_interfaces.dds import lease_domain, loopback_env
 
     if domain_id is None:
         lease = lease_domain()
@@ -211,7 +207,8 @@ def cmd_replay(args) -> int:
 
 def cmd_record(args) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    return _run_node("recorder.node", {"path": str(args.out.resolve())}, args.domain_id, f"recording to {args.out}")
+    return _run_node("recorder.node", {"path": str(args.out.resolve()), "record_config": False}, args.domain_id,
+                     f"recording to {args.out}")
 
 
 def cmd_info(args) -> int:
@@ -220,7 +217,6 @@ def cmd_info(args) -> int:
     from agent_node.agents import AGENTS
     from rig_interfaces import contract as c
     from rig_interfaces.dds import PROFILE
-    from stim_encoder.encoding import CONDITIONS
 
     for dist in ("dishbrain-rig", "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "numpy", "mcap",
                  "mcap-ros2-support"):
@@ -231,7 +227,7 @@ def cmd_info(args) -> int:
     print("\ntopics:")
     for topic, (type_name, _) in c.TOPIC_TYPES.items():
         print(f"  {topic:<20}{type_name}")
-    print(f"\nagents: {', '.join(sorted(AGENTS))}\nconditions: {', '.join(CONDITIONS)}")
+    print(f"\nagents: {', '.join(sorted(AGENTS))}\nconditions: {', '.join(c.CONDITIONS)}")
     print(f"DDS: rmw_fastrtps_cpp, loopback profile {PROFILE}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, "
           f"a free ROS_DOMAIN_ID per run")
     return 0

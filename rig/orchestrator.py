@@ -1,7 +1,10 @@
 """Runs one session through the real ROS 2 graph: each node its own process, loopback-only DDS, own domain.
 
-Start order: recorder, encoder, agent, then the game, which waits until every endpoint is matched. On
-completion the recorder closes its file by itself after the game's 'end' event; then the encoder and agent are
+Every node gets the whole session configuration as typed ROS parameters and a pipe back to the orchestrator
+(rig_interfaces.status): it reports `ready` with the digest of the configuration it rebuilt (a node whose digest
+differs stops the session), and the game reports `started`, `progress` and `over`, so nothing here depends on
+the wording of a log line. Start order: recorder, encoder, agent, then the game, which waits until every
+role is filled. On completion the recorder closes its file by itself after the game's `end` event; then the encoder and agent are
 stopped with SIGINT. A node that dies before the game is done marks the session incomplete: the others are
 stopped with SIGINT (the recorder then closes its file properly) and the report says who died and how.
 Ctrl-C does the same with the reason 'interrupted'. Children run in their own process group, so a terminal's
@@ -20,13 +23,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from rig_interfaces import contract as c
+from rig_interfaces.config import SessionConfig, to_parameters
 from rig_interfaces.dds import PROFILE, lease_domain, loopback_env
-from rig.loop import SessionConfig
+from rig_interfaces.status import Status, StatusError, parse_status
 from rig.progress import ProgressBar
 
-NODES = ("recorder", "stim_encoder", "agent", "pong_game")
-MODULES = {"recorder": "recorder.node", "stim_encoder": "stim_encoder.node", "agent": "agent_node.node",
-           "pong_game": "pong_game_node.node"}
+NODES = (c.NodeRole.RECORDER, c.NodeRole.ENCODER, c.NodeRole.AGENT, c.NodeRole.GAME)  # start order
+MODULES = {c.NodeRole.RECORDER: "recorder.node", c.NodeRole.ENCODER: "stim_encoder.node",
+           c.NodeRole.AGENT: "agent_node.node", c.NodeRole.GAME: "pong_game_node.node"}
 
 
 @dataclass
@@ -38,53 +43,70 @@ class GraphResult:
     wall_s: float
     domain_id: int
     logs: Dict[str, Path] = field(default_factory=dict)
+    bad_status_lines: int = 0
 
 
 def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeout_s: float) -> Dict[str, dict]:
-    from agent_node.agents import make_agent
-
-    make_agent(cfg.agent, **cfg.agent_params)  # fail here, with the agent's own message, not in a child
-    agent_params = ",".join(f"{k}={v}" for k, v in cfg.agent_params.items())
-    common = {"seed": cfg.seed, "tick_s": cfg.tick_s}
-    env = cfg.envelope
-    return {
-        "recorder": {"path": str(out_dir / "session.mcap"), "metadata_json": json.dumps(cfg.to_dict())},
-        "stim_encoder": dict(common, condition=cfg.condition, max_amplitude_mv=env.max_amplitude_mv,
-                             max_rate_hz=env.max_rate_hz, max_pulse_width_us=env.max_pulse_width_us),
-        "agent": dict(common, agent=cfg.agent, agent_params=agent_params),
-        "pong_game": dict(common, condition=cfg.condition, episodes=cfg.episodes or 0,
-                          minutes=float(cfg.minutes or 0.0), cap_minutes=float(cfg.cap_minutes), mode=mode,
-                          lockstep_timeout_s=lockstep_timeout_s,
-                          episodes_csv=str(out_dir / "game_episodes.csv")),
+    """Every node gets the whole session configuration as typed parameters, plus what only its role needs."""
+    session = to_parameters(cfg)
+    extra = {
+        c.NodeRole.RECORDER: {"path": str(out_dir / "session.mcap"), "record_config": True},
+        c.NodeRole.ENCODER: {},
+        c.NodeRole.AGENT: {},
+        c.NodeRole.GAME: {"mode": mode, "lockstep_timeout_s": float(lockstep_timeout_s),
+                          "episodes_csv": str(out_dir / "game_episodes.csv")},
     }
+    return {role: dict(session, **extra[role]) for role in NODES}
 
 
 def ros_args(params: dict) -> List[str]:
+    """`--ros-args -p name:=value` with each value written so that ROS parses it back to the same type:
+    strings always quoted (so '4' stays a string), floats always with a decimal point or exponent."""
     args = ["--ros-args"]
     for k, v in params.items():
         if isinstance(v, bool):
-            v = str(v).lower()
-        elif isinstance(v, str):
-            v = json.dumps(v) if (v == "" or any(ch in v for ch in ",: {}[]'\"")) else v
-        args += ["-p", f"{k}:={v}"]
+            text = str(v).lower()
+        elif isinstance(v, int):
+            text = str(v)
+        elif isinstance(v, float):
+            text = repr(v)
+        else:
+            text = json.dumps(str(v))
+        args += ["-p", f"{k}:={text}"]
     return args
 
 
 class _Child:
-    def __init__(self, name: str, cmd: List[str], env: Dict[str, str], log_path: Path, on_line=None) -> None:
-        self.name, self.log_path = name, log_path
+    """One node process: its output goes to a log file, its status pipe is read into `statuses`."""
+
+    def __init__(self, role: c.NodeRole, cmd: List[str], env: Dict[str, str], log_path: Path,
+                 on_status=None) -> None:
+        self.name, self.log_path = role.value, log_path
         self.log = open(log_path, "w")
-        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True, text=True)
-        self.thread = threading.Thread(target=self._pump, args=(on_line,), daemon=True)
+        read_fd, write_fd = os.pipe()
+        cmd = cmd + ["-p", f"status_fd:={write_fd}"]
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True, pass_fds=(write_fd,))
+        os.close(write_fd)
+        self.statuses: List = []
+        self.bad_lines = 0
+        self.thread = threading.Thread(target=self._read_status, args=(read_fd, on_status), daemon=True)
         self.thread.start()
 
-    def _pump(self, on_line) -> None:
-        for line in self.proc.stdout:
-            self.log.write(line)
-            self.log.flush()
-            if on_line:
-                on_line(line)
+    def _read_status(self, fd: int, on_status) -> None:
+        with os.fdopen(fd, "rb") as pipe:
+            for line in pipe:
+                try:
+                    report = parse_status(line)
+                except StatusError:
+                    self.bad_lines += 1
+                    continue
+                self.statuses.append(report)
+                if on_status:
+                    on_status(self, report)
+
+    def has(self, status: Status) -> bool:
+        return any(r.status == status for r in self.statuses)
 
     def signal(self, sig: int) -> None:
         if self.proc.poll() is None:
@@ -112,45 +134,47 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
     """Play one session through the graph and return how it ended. Outputs land in out_dir.
 
     on_started(pids by node name) is called once all processes are started; on_progress(rallies done) after
-    each completed rally (from the game's output thread)."""
+    each completed rally (from a status-reading thread)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "logs").mkdir(exist_ok=True)
     params = node_parameters(cfg, out_dir, mode, lockstep_timeout_s)
+    digest = cfg.digest()
     started = time.monotonic()
     with lease_domain(domain_id) as lease:
         env = loopback_env(lease.domain_id, profile=dds_profile)
         total = cfg.episodes if cfg.episodes else cfg.minutes * 60 / cfg.tick_s
         bar = ProgressBar(total, label=f"{cfg.agent} seed {cfg.seed}",
                           unit="rallies" if cfg.episodes else "ticks", enabled=progress)
-        state = {"started": False, "over": False}
+        mismatched: List[str] = []
 
-        def on_game_line(line: str) -> None:
-            if line.startswith("PROGRESS"):
-                kv = dict(item.split("=") for item in line.split()[1:])
-                bar.update(int(kv["episodes"]) if cfg.episodes else int(kv["tick"]))
+        def on_status(child: _Child, report) -> None:
+            if report.status == Status.READY and report.config != digest:
+                mismatched.append(child.name)
+            elif report.status == Status.PROGRESS:
+                bar.update(report.counters["episodes"] if cfg.episodes else report.counters["tick"])
                 if on_progress:
-                    on_progress(int(kv["episodes"]))
-            elif "session starts" in line:
-                state["started"] = True
-            elif "session over" in line:
-                state["over"] = True
+                    on_progress(report.counters["episodes"])
 
         children: Dict[str, _Child] = {}
         reason, complete = "", False
         try:
-            for name in NODES:
-                cmd = [sys.executable, "-m", MODULES[name]] + ros_args(params[name])
-                children[name] = _Child(name, cmd, env, out_dir / "logs" / f"{name}.log",
-                                        on_game_line if name == "pong_game" else None)
+            for role in NODES:
+                cmd = [sys.executable, "-m", MODULES[role]] + ros_args(params[role])
+                children[role.value] = _Child(role, cmd, env, out_dir / "logs" / f"{role.value}.log", on_status)
             if on_started:
                 on_started({n: ch.proc.pid for n, ch in children.items()})
-            game = children["pong_game"]
+            game = children[c.NodeRole.GAME.value]
             while True:
-                # after the game's 'end' the recorder closes its file and exits by design: not a death
-                dead = [n for n, ch in children.items() if n != "pong_game" and ch.proc.poll() is not None
-                        and not (n == "recorder" and state["over"] and ch.proc.returncode == 0)]
+                over = game.has(Status.OVER)
+                # after the game's `end` the recorder closes its file and exits by design: not a death
+                dead = [n for n, ch in children.items() if n != game.name and ch.proc.poll() is not None
+                        and not (n == c.NodeRole.RECORDER.value and over and ch.proc.returncode == 0)]
+                if mismatched:
+                    reason = (f"{', '.join(mismatched)} rebuilt a different session configuration from its "
+                              f"parameters (see {out_dir / 'logs'})")
+                    break
                 if game.proc.poll() is not None:
-                    if game.proc.returncode == 0:
+                    if game.proc.returncode == 0 and over:
                         complete, reason = True, "completed"
                     else:
                         reason = f"pong_game exited with code {game.proc.returncode} (see {game.log_path})"
@@ -159,7 +183,7 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
                     reason = "; ".join(f"{n} died with exit code {children[n].proc.returncode} "
                                        f"(see {children[n].log_path})" for n in dead)
                     break
-                if not state["started"] and time.monotonic() - started > startup_timeout_s:
+                if not game.has(Status.STARTED) and time.monotonic() - started > startup_timeout_s:
                     reason = f"the graph did not connect within {startup_timeout_s:g} s (see {out_dir / 'logs'})"
                     break
                 time.sleep(0.05)
@@ -169,21 +193,22 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
             codes = _shut_down(children, complete)
             bar.close()
     return GraphResult(out_dir, complete, reason, codes, time.monotonic() - started, lease.domain_id,
-                       {n: ch.log_path for n, ch in children.items()})
+                       {n: ch.log_path for n, ch in children.items()},
+                       sum(ch.bad_lines for ch in children.values()))
 
 
 def _shut_down(children: Dict[str, _Child], complete: bool) -> Dict[str, Optional[int]]:
     """Game first, then (after a completed session) let the recorder finish on its own, then the rest."""
     codes: Dict[str, Optional[int]] = {}
-    if "pong_game" in children:
-        codes["pong_game"] = children["pong_game"].stop(10)
-    rec = children.get("recorder")
-    if rec is not None and complete:
+    game, rec = c.NodeRole.GAME.value, c.NodeRole.RECORDER.value
+    if game in children:
+        codes[game] = children[game].stop(10)
+    if rec in children and complete:
         try:
-            rec.proc.wait(15)  # it closes the file by itself shortly after the 'end' event
+            children[rec].proc.wait(15)  # it closes the file by itself shortly after the `end` event
         except subprocess.TimeoutExpired:
             pass
-    for name in ("agent", "stim_encoder", "recorder"):
-        if name in children:
-            codes[name] = children[name].stop(10)
+    for role in (c.NodeRole.AGENT, c.NodeRole.ENCODER, c.NodeRole.RECORDER):
+        if role.value in children:
+            codes[role.value] = children[role.value].stop(10)
     return codes

@@ -15,17 +15,13 @@ import time
 from pathlib import Path
 from typing import Optional
 
-from pong_game_node.node import write_episodes_csv
-from recorder.analysis import format_metrics, read_session_log
-from recorder.episodes import read_episodes_csv
+from recorder.analysis import SessionLog, format_metrics, read_session_log
 from recorder.metrics import session_metrics
 from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
-from rig.loop import SessionConfig, run_session
+from rig.loop import run_session
 from rig.orchestrator import run_graph
-
-
-def episode_keys(episodes):
-    return [(e.episode, e.start_tick, e.end_tick, e.hits) for e in episodes]
+from rig_interfaces.config import SessionConfig
+from rig_interfaces.episode_table import episode_keys, read_episodes_csv, write_episodes_csv
 
 
 def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", progress: Optional[bool] = None,
@@ -33,7 +29,7 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
     result = run_graph(cfg, out_dir, mode=mode, domain_id=domain_id, progress=progress, **kw)
     report = {"config": cfg.to_dict(), "mode": mode, "via": "graph", "complete": result.complete,
               "status": result.reason, "exit_codes": result.exit_codes, "wall_s": round(result.wall_s, 3),
-              "ros_domain_id": result.domain_id}
+              "ros_domain_id": result.domain_id, "bad_status_lines": result.bad_status_lines}
     mcap_path = out_dir / "session.mcap"
     if not mcap_path.exists():
         report["complete"] = False
@@ -123,3 +119,22 @@ def summary_text(report: dict, out_dir: Path) -> str:
 
 def _write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(data, indent=2, default=str, allow_nan=True) + "\n")
+
+
+class GraphRunner:
+    """Plays a sweep's sessions through the graph, one folder per session under `out_dir` (picklable, so the
+    experiment package can call it like rig.loop.run_session without importing rig)."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.out_dir = Path(out_dir)
+
+    def __call__(self, cfg: SessionConfig) -> SessionLog:
+        folder = self.out_dir / cfg.digest() / f"seed-{cfg.seed}"
+        report = run_graph_session(cfg, folder, progress=False)
+        if not report.get("complete"):
+            raise RuntimeError(f"graph session incomplete: {report.get('status')} (logs in {folder / 'logs'})")
+        log = read_session_log(str(folder / "session.mcap"))
+        # the encoder node logs its refusals but the game's `end` event does not carry them: unknown here (-1)
+        log.ticks, log.refused_frames = int((log.end_stats or {}).get("ticks", 0)), -1
+        log.diagnostics = log.diagnostics_per_episode
+        return log

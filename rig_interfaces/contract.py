@@ -86,6 +86,9 @@ class NodeRole(str, enum.Enum):
     RECORDER = "recorder"
     REPLAY = "replay"
 
+    def __str__(self) -> str:  # the value, as on the wire
+        return self.value
+
 
 @dataclass(frozen=True)
 class Endpoints:
@@ -109,6 +112,9 @@ class EventName(str, enum.Enum):
     HIT = "hit"
     MISS = "miss"
     END = "end"  # once, after the last tick, with the session statistics
+
+    def __str__(self) -> str:  # the value, as on the wire
+        return self.value
 
 
 EVENT_NAMES: Dict[Event, EventName] = {Event.SERVE: EventName.SERVE, Event.HIT: EventName.HIT,

@@ -1,8 +1,31 @@
-"""What every node process does around its Node: init, spin until done or Ctrl-C, shut down cleanly."""
+"""What every node process does around its Node: its session configuration and status pipe, init, spin until
+done or Ctrl-C, shut down cleanly."""
 from __future__ import annotations
 
 import sys
 from typing import Callable
+
+from rig_interfaces.config import SessionConfig, from_parameters, parameter_defaults
+from rig_interfaces.status import Status, StatusPipe
+
+
+def declare_session_config(node) -> SessionConfig:
+    """Declare every session parameter on the node, typed by its default (rig_interfaces.config), and rebuild
+    the configuration from the values the node was started with."""
+    agent = node.declare_parameter("agent", "random").value
+    values = {"agent": agent}
+    for name, default in parameter_defaults(agent).items():
+        if name != "agent":
+            values[name] = node.declare_parameter(name, default).value
+    return from_parameters(values)
+
+
+def status_pipe(node, cfg: SessionConfig) -> StatusPipe:
+    """The node's pipe to the orchestrator (parameter status_fd); tells it at once that the node is ready and
+    which configuration it runs."""
+    pipe = StatusPipe(node.declare_parameter("status_fd", -1).value, node.get_name())
+    pipe.send(Status.READY, config=cfg.digest())
+    return pipe
 
 
 def spin_node(make_node: Callable[[], "object"], args=None) -> int:

@@ -61,6 +61,9 @@ class FrameKind(str, enum.Enum):
     UNPREDICTABLE = "unpredictable"  # one pulse of the miss feedback
     NONE = "none"  # a RALLY tick with no sensory input (rest condition, or a refused sensory frame)
 
+    def __str__(self) -> str:  # the value, as on the wire
+        return self.value
+
 
 class Condition(str, enum.Enum):
     """The conditions of the biological study that change what is delivered."""
@@ -69,6 +72,9 @@ class Condition(str, enum.Enum):
     SILENT = "silent"
     NO_FEEDBACK = "no-feedback"
     REST = "rest"
+
+    def __str__(self) -> str:  # the value, as on the wire
+        return self.value
 
 
 KINDS = tuple(k.value for k in FrameKind)

@@ -9,29 +9,23 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from rig_interfaces import contract as c
-from rig_interfaces.runtime import counted_warning, drain, spin_node
-from rig_interfaces.seeding import session_streams
-from stim_encoder.encoding import SafetyEnvelope, StimEncoder
+from rig_interfaces.config import build_encoder
+from rig_interfaces.qos import rig_qos
+from rig_interfaces.runtime import counted_warning, declare_session_config, drain, spin_node, status_pipe
 
 
 class StimEncoderNode(Node):
     def __init__(self) -> None:
-        super().__init__("stim_encoder")
-        p = {name: self.declare_parameter(name, default).value for name, default in (
-            ("seed", 0), ("tick_s", 0.06), ("condition", "stimulus"), ("max_amplitude_mv", 150.0),
-            ("max_rate_hz", 100.0), ("max_pulse_width_us", 200.0), ("miss_amplitude_mv", 150.0),
-            ("sensory_amplitude_mv", 75.0))}
-        envelope = SafetyEnvelope(p["max_amplitude_mv"], p["max_rate_hz"], p["max_pulse_width_us"])
-        self.encoder = StimEncoder(condition=p["condition"], envelope=envelope, tick_s=p["tick_s"],
-                                   miss_amplitude_mv=p["miss_amplitude_mv"],
-                                   sensory_amplitude_mv=p["sensory_amplitude_mv"])
-        self.encoder.reset(rng=session_streams(p["seed"]).encoder)
-        self.clock_ = c.SimClock(p["tick_s"])
+        super().__init__(c.NodeRole.ENCODER.value)
+        self.cfg = declare_session_config(self)
+        self.encoder = build_encoder(self.cfg)
+        self.sim_clock = c.SimClock(self.cfg.tick_s)
         self.finished = Future()  # never completes: the orchestrator stops this node
         self.bad_input = {}
-        qos = c.rig_qos()
+        qos = rig_qos()
         self.frame_pub = self.create_publisher(c.import_type(c.FRAME_TOPIC), c.FRAME_TOPIC, qos)
         self.create_subscription(c.import_type(c.STATE_TOPIC), c.STATE_TOPIC, self.on_state, qos)
+        self.status = status_pipe(self, self.cfg)
 
     def on_state(self, msg) -> None:
         try:
@@ -41,7 +35,7 @@ class StimEncoderNode(Node):
             return
         refused_before = self.encoder.refused
         for frame in self.encoder.encode(state):
-            self.frame_pub.publish(c.frame_to_msg(frame, self.clock_))
+            self.frame_pub.publish(c.frame_to_msg(frame, self.sim_clock))
         if self.encoder.refused > refused_before:
             counted_warning(self, self.bad_input, "refused_frames", self.encoder.last_refusal, every=1000)
 

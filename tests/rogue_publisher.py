@@ -13,12 +13,13 @@ from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import JointState
 
 from rig_interfaces import contract as c
+from rig_interfaces.qos import rig_qos
 
 
 def main() -> None:
     rclpy.init(args=sys.argv)
     node = rclpy.create_node("rogue")
-    qos = c.rig_qos()
+    qos = rig_qos()
     cmd = node.create_publisher(TwistStamped, c.CMD_TOPIC, qos)
     frame = node.create_publisher(JointState, c.FRAME_TOPIC, qos)
     state = node.create_publisher(JointState, c.STATE_TOPIC, qos)

@@ -5,25 +5,17 @@ import numpy as np
 import pytest
 
 from agent_node.agents import make_agent
-from agent_node.decoding import FeedbackGate, Observation
-from pong_game_node.game import Phase
-from rig.loop import SessionConfig, agent_answer, build_cores
+from agent_node.decoding import Observation
+from rig.loop import SessionConfig, run_session
 
 SPECS = [("aif", {}), ("dp", {"horizon": 2}), ("dp", {"horizon": 1, "replan": "outcome"}),
          ("cfl", {"memory": 4}), ("cfl", {"memory": 1, "gamma_rule": "paper"})]
 
 
 def play(seed, name, params, episodes=5):
-    cfg = SessionConfig(seed=seed, agent=name, agent_params=params, episodes=episodes)
-    game, encoder, agent = build_cores(cfg)
-    gate, state, actions, diags = FeedbackGate(), game.state, [], []
-    while not cfg.length.over(game):
-        action = agent_answer(agent, gate, encoder.encode(state))
-        if state.phase == Phase.RALLY:
-            actions.append(int(action))
-            diags.append({k: v for k, v in agent.diagnostics().items() if k != "plan_ms"})  # plan_ms: a clock
-        state = game.step(action)
-    return actions, list(game.episodes), diags
+    r = run_session(SessionConfig(seed=seed, agent=name, agent_params=params, episodes=episodes))
+    diags = [{k: v for k, v in d.items() if k != "plan_ms"} for d in r.diagnostics]  # plan_ms: a clock
+    return r.actions, r.episodes, diags
 
 
 def same(x, y):

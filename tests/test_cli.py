@@ -22,7 +22,11 @@ def rig(*args, cwd=ROOT):
     (["run", "--agent", "cfl", "--horizon", "3"], "--horizon is for --agent dp"),
     (["run", "--episodes", "3", "--minutes", "2"], "not allowed with argument"),
     (["run", "--agent-param", "precision"], "is not KEY=VALUE"),
-    (["run", "--agent", "cfl", "--agent-param", "memroy=3", "--in-process"], "bad parameters for agent 'cfl'"),
+    (["run", "--agent", "cfl", "--agent-param", "memroy=3", "--in-process"], "has no parameter 'memroy'"),
+    (["run", "--agent", "cfl", "--agent-param", "memory=three", "--in-process"], "must be of type int"),
+    (["run", "--agent", "dp", "--agent-param", "replan=often", "--in-process"], "replan must be"),
+    (["run", "--max-amplitude-mv", "10000", "--in-process"], "max_amplitude_mv must be a finite number in"),
+    (["run", "--max-rate-hz", "inf", "--in-process"], "max_rate_hz must be a finite number in"),
 ])
 def test_bad_arguments_get_a_clear_error(args, message):
     r = rig(*args)

@@ -11,6 +11,7 @@ from rclpy.serialization import serialize_message
 from pong_game_node.game import Action, PongGame
 from recorder.mcap_io import McapRos2Writer, file_is_complete, read_messages, ros2msg_schema
 from rig_interfaces import contract as c
+from rig_interfaces.qos import rig_qos, rosbag2_qos_yaml
 from stim_encoder.encoding import StimEncoder
 
 CLOCK = c.SimClock(0.06)
@@ -52,6 +53,29 @@ def test_nan_and_out_of_range_commands_are_malformed(y):
         c.action_from_cmd(msg)
 
 
+def test_rosbag2_qos_metadata_is_generated_from_the_qos_object():
+    assert "depth: 1000" in rosbag2_qos_yaml(rig_qos()) and "durability: 2" in rosbag2_qos_yaml(rig_qos())
+    other = rosbag2_qos_yaml(rig_qos(c.QosSpec(depth=7, reliability="best_effort", durability="transient_local")))
+    assert "depth: 7" in other and "reliability: 2" in other and "durability: 1" in other
+
+
+def test_state_fields_follow_the_game_state():
+    g = PongGame()
+    s = g.reset(seed=2)
+    msg = c.state_to_msg(s, CLOCK, cmd_latency_ms=1.5)
+    assert list(msg.name) == list(c.STATE_FIELDS) and c.STATE_FIELDS[-1] == "cmd_latency_ms"
+    assert dict(zip(msg.name, msg.position))["ball_vy"] == s.ball_vy and msg.position[-1] == 1.5
+
+
+@pytest.mark.parametrize("field, value", [("ball_x", math.nan), ("ball_y", math.inf), ("tick", 2.5),
+                                          ("phase", 7.0), ("event", -1.0), ("rally", math.nan)])
+def test_a_state_with_a_bad_value_is_malformed(field, value):
+    msg = c.state_to_msg(PongGame().reset(seed=0), CLOCK)
+    msg.position[c.STATE_FIELDS.index(field)] = value
+    with pytest.raises(c.MalformedMessage, match=field):
+        c.state_from_msg(msg)
+
+
 def test_schema_text_carries_every_dependency_once():
     text = ros2msg_schema("geometry_msgs/msg/TwistStamped")
     assert text.count("MSG: std_msgs/Header") == 1 and text.count("MSG: geometry_msgs/Vector3") == 1
@@ -61,7 +85,7 @@ def test_schema_text_carries_every_dependency_once():
 def write_states(path, n, flush_every=None):
     w = McapRos2Writer(str(path), metadata={"seed": 3})
     for topic, (type_name, _) in c.TOPIC_TYPES.items():
-        w.add_channel(topic, type_name, c.qos_metadata_yaml())
+        w.add_channel(topic, type_name, rosbag2_qos_yaml(rig_qos()))
     g = PongGame()
     g.reset(seed=3)
     for k in range(n):

@@ -7,7 +7,7 @@ import pytest
 from agent_node.decoding import N_STATES, DecodeError, FeedbackGate, Observation, decode
 from pong_game_node.game import Event, GameState, Phase
 from stim_encoder.encoding import (
-    ELECTRODES, Frame, SafetyEnvelope, StimEncoder, ball_x_bin, frame_channels, miss_wait_s,
+    ELECTRODES, RIG_MAXIMA, Frame, SafetyEnvelope, StimEncoder, StimulusCode, ball_x_bin, frame_channels,
 )
 
 
@@ -105,11 +105,13 @@ def test_conditions(condition, hit_kinds, miss_frames):
 
 
 def test_condition_wait_lengths_follow_the_rig():
-    assert miss_wait_s("stimulus") == pytest.approx(9.7)
-    assert miss_wait_s("silent") == pytest.approx(9.7)  # silence of equal length replaces the feedback
-    assert miss_wait_s("no-feedback") == pytest.approx(5.7)
+    code = StimulusCode()
+    assert code.miss_wait_s("stimulus") == pytest.approx(9.7)
+    assert code.miss_wait_s("silent") == pytest.approx(9.7)  # silence of equal length replaces the feedback
+    assert code.miss_wait_s("no-feedback") == pytest.approx(5.7)
+    assert StimulusCode(miss_duration_s=2.0, serve_pause_s=1.0).miss_wait_s("stimulus") == pytest.approx(3.0)
     with pytest.raises(ValueError, match="unknown condition"):
-        miss_wait_s("loud")
+        code.miss_wait_s("loud")
 
 
 def test_rest_frames_decode_to_no_observation():
@@ -118,11 +120,11 @@ def test_rest_frames_decode_to_no_observation():
 
 
 def test_safety_envelope_refuses_frames_above_its_limits_and_keeps_the_loop_alive():
-    enc = StimEncoder(miss_amplitude_mv=300.0)  # a misconfigured feedback amplitude
+    enc = StimEncoder(code=StimulusCode(miss_amplitude_mv=300.0))  # a misconfigured feedback amplitude
     enc.reset(seed=0)
     assert miss_sequence(enc) == []  # nothing above 150 mV leaves the encoder
     assert enc.refused == 20 and "above the limit 150" in enc.last_refusal
-    loud = StimEncoder(sensory_amplitude_mv=160.0)
+    loud = StimEncoder(code=StimulusCode(sensory_amplitude_mv=160.0))
     (frame,) = loud.encode(state(bx=4))
     assert frame.kind == "none" and not frame_channels(frame)  # the refused sensory frame becomes silence
     assert loud.refused == 1
@@ -133,6 +135,16 @@ def test_safety_envelope_limits_are_configurable():
     frames = enc.encode(state(event=Event.HIT))  # the 100 Hz burst is refused, the 41 Hz max sensory is not
     assert [f.kind for f in frames] == ["sensory"] and enc.refused == 1
     assert SafetyEnvelope().violation(Frame.from_channels(0, "sensory", {"s0": (math.nan, 75.0, 200.0)}))
+
+
+@pytest.mark.parametrize("limit", ["max_amplitude_mv", "max_rate_hz", "max_pulse_width_us"])
+def test_safety_limits_can_be_lowered_never_raised_and_must_be_finite_positive(limit):
+    top = getattr(RIG_MAXIMA, limit)
+    assert getattr(SafetyEnvelope(**{limit: top / 2}), limit) == top / 2
+    assert getattr(SafetyEnvelope(), limit) == top
+    for bad in (top * 1.0001, 10000.0, 1e308, math.inf, math.nan, 0.0, -1.0):
+        with pytest.raises(ValueError, match=limit):
+            SafetyEnvelope(**{limit: bad})
 
 
 @pytest.mark.parametrize("frame, message", [

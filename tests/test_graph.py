@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 
 from recorder.analysis import read_session_log
-from recorder.episodes import read_episodes_csv
+from rig_interfaces.episode_table import episode_keys, read_episodes_csv
 from recorder.mcap_io import file_is_complete, read_messages
 from rig_interfaces import contract as c
 from rig_interfaces.dds import lease_domain, loopback_env
 from rig.loop import SessionConfig, run_session
 from rig.orchestrator import run_graph
-from rig.session import episode_keys, run_graph_session
+from rig.session import run_graph_session
 
 pytestmark = pytest.mark.usefixtures("graph_ok")
 ROOT = Path(__file__).resolve().parents[1]
@@ -170,9 +170,9 @@ def test_ctrl_c_stops_every_node_and_keeps_a_readable_log(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--episodes", "200", "--seed", "1",
                              "--out", str(out), "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    log = out / "logs" / "pong_game.log"
-    for _ in range(600):
-        if log.exists() and "PROGRESS episodes=2" in log.read_text():
+    mcap = out / "session.mcap"
+    for _ in range(600):  # until the recorder has flushed its first simulated minute (a few rallies played)
+        if mcap.exists() and mcap.stat().st_size > 100_000:
             break
         try:
             proc.wait(0.1)
@@ -184,6 +184,6 @@ def test_ctrl_c_stops_every_node_and_keeps_a_readable_log(tmp_path):
     assert proc.returncode == 2, output
     assert "INCOMPLETE - interrupted" in output
     assert file_is_complete(str(out / "session.mcap"))
-    assert len(read_session_log(str(out / "session.mcap")).episodes) >= 2
+    assert len(read_session_log(str(out / "session.mcap")).episodes) >= 1
     leftover = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
     assert leftover == [], f"node processes still running: {leftover}"

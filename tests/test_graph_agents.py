@@ -13,7 +13,8 @@ from recorder.mcap_io import read_messages
 from rig_interfaces import contract as c
 from rig_interfaces.contract import action_from_cmd
 from rig.loop import SessionConfig, run_session
-from rig.session import episode_keys, run_graph_session
+from rig.session import run_graph_session
+from rig_interfaces.episode_table import episode_keys
 
 pytestmark = pytest.mark.usefixtures("graph_ok")
 ROOT = Path(__file__).resolve().parents[1]

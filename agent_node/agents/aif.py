@@ -7,7 +7,7 @@ Only the current state's predicted next-state distribution is needed (one row of
 step costs O(304 + 3 x 8). The expected ambiguity is exactly 0 because A is the identity (each state
 produces one outcome with certainty); it is kept in the formula and computed generically in
 model.expected_free_energy, which the tests check against this fast path. The authors' code kept only the
-last modality's term (PROTOCOL.md defect 1); here the terms are summed.
+last modality's term (docs/authors_code.md, defect 1); here the terms are summed.
 """
 from __future__ import annotations
 

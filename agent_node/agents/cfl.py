@@ -18,8 +18,8 @@ Documented choices (docs/agents.md):
     hit is >= 0 from any Gamma <= 1); with smaller steps a hit after a run of misses still punishes (the
     "low confidence" regime). The paper's own hit rule Gamma <- Gamma - 1/(T_goal - t) is available as
     gamma_rule='paper', with t the tick the attempt started (serve or previous hit), T_goal the hit tick.
-  * gamma_clip=1 reproduces the authors' code: Gamma set to 0 after a hit and 1 after a miss (PROTOCOL.md
-    defect 7). Off by default.
+  * gamma_clip=1 reproduces the authors' code: Gamma set to 0 after a hit and 1 after a miss
+    (docs/authors_code.md, defect 7). Off by default.
   * CL starts at `cl_prior` (1.0: a uniform policy) and is floored at `cl_floor` (> 0) so ln CL exists.
 Per step: one column read (3 numbers), one categorical draw; an update touches at most T columns.
 """

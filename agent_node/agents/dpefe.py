@@ -8,7 +8,7 @@ Backward recursion over T look-ahead steps for EVERY joint state at once (model.
 
 then u ~ sigma(ln E - precision * G_0(. | s_now)). T = 1 is one-step planning (G_0 = the one-step risk).
 The risk is summed over modalities once per step and the future term is taken once over the JOINT next
-state, so nothing is counted three times (PROTOCOL.md defect 5). The expectation B_u^T v uses the
+state, so nothing is counted three times (docs/authors_code.md, defect 5). The expectation B_u^T v uses the
 factorised B: (304 x 304) @ (304 x 8) then (8 x 8) per action, never a dense 2432 x 2432 x 3 tensor.
 
 Re-planning cadence (`replan`): the plan is recomputed before an act when it is stale:
@@ -20,7 +20,6 @@ Re-planning cadence (`replan`): the plan is recomputed before an act when it is 
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

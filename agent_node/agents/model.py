@@ -382,7 +382,7 @@ class Preferences:
     state observed in the last `window` ticks of the current rally (the one at the last act included, as
     its action produced the outcome) moves c by `rate`: +rate before a HIT (what precedes hits gains
     preference), -rate before a MISS (what precedes misses loses it). The authors' code had the sign
-    reversed (PROTOCOL.md defect 4).
+    reversed (docs/authors_code.md, defect 4).
 
     kind='modality' (default, as in the paper): one C per modality (ball-x 38, ball-y 8, paddle-y 8) and
     each windowed state updates its three bins. kind='joint': one C over the 2432 joint states.

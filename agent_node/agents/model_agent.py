@@ -2,7 +2,7 @@
 
 Per rally tick (rig contract, agent_node/agents/base.py):
   act(obs)      the observed state s_k (A = identity: the belief is the observation itself, so inferred and
-                observed states never differ; PROTOCOL.md defect 9). If the previous act of the same rally
+                observed states never differ; docs/authors_code.md, defect 9). If the previous act of the same rally
                 chose u_{k-1} in s_{k-1}, the transition (s_{k-1}, u_{k-1}) -> s_k is counted into B (the
                 action at tick k-1 was applied on engine step k-1 -> k). Then the subclass's action
                 distribution for s_k is sampled with the agent's own rng.

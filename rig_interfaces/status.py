@@ -1,0 +1,98 @@
+"""What a node tells the orchestrator, as data: one JSON object per line on a pipe the orchestrator hands it.
+
+Each node process of a session gets the write end of its own pipe (ROS parameter `status_fd`; -1 = none, e.g.
+a node started by hand). It writes one line per status:
+
+    {"v": 1, "node": "<role>", "status": "ready",    "config": "<SessionConfig digest>"}   after construction
+    {"v": 1, "node": "pong_game", "status": "started"}                                 the graph is connected
+    {"v": 1, "node": "pong_game", "status": "progress", "episodes": N, "tick": T}      per rally (per tick in REALTIME)
+    {"v": 1, "node": "pong_game", "status": "over", "episodes": N, "tick": T}          the session's last tick
+
+Readiness, progress and the end therefore never depend on the wording of a log line. A line that does not
+follow the schema raises StatusError on the reading side (the orchestrator counts and reports it).
+"""
+from __future__ import annotations
+
+import enum
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Dict, Optional
+
+SCHEMA_VERSION = 1
+
+
+class Status(str, enum.Enum):
+    READY = "ready"
+    STARTED = "started"
+    PROGRESS = "progress"
+    OVER = "over"
+
+    def __str__(self) -> str:  # the value, as on the wire
+        return self.value
+
+
+# the integer fields each status carries (besides v, node, status); READY carries the config digest
+COUNTERS = {Status.PROGRESS: ("episodes", "tick"), Status.OVER: ("episodes", "tick")}
+
+
+class StatusError(ValueError):
+    """A status line that breaks the schema."""
+
+
+@dataclass(frozen=True)
+class StatusReport:
+    node: str
+    status: Status
+    config: Optional[str] = None
+    counters: Dict[str, int] = field(default_factory=dict)
+
+
+def encode_status(report: StatusReport) -> bytes:
+    obj = {"v": SCHEMA_VERSION, "node": report.node, "status": report.status.value}
+    if report.config is not None:
+        obj["config"] = report.config
+    obj.update(report.counters)
+    return (json.dumps(obj, separators=(",", ":")) + "\n").encode()
+
+
+def parse_status(line: bytes) -> StatusReport:
+    try:
+        obj = json.loads(line)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise StatusError(f"not a JSON status line: {exc}") from None
+    if not isinstance(obj, dict) or obj.get("v") != SCHEMA_VERSION:
+        raise StatusError(f"status line without schema version {SCHEMA_VERSION}: {line[:80]!r}")
+    try:
+        status = Status(obj.get("status"))
+    except ValueError:
+        raise StatusError(f"unknown status {obj.get('status')!r}") from None
+    node = obj.get("node")
+    if not isinstance(node, str) or not node:
+        raise StatusError("status line without a node name")
+    counters = {}
+    for key in COUNTERS.get(status, ()):
+        value = obj.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise StatusError(f"{status.value} needs a non-negative integer {key!r}, got {value!r}")
+        counters[key] = value
+    config = obj.get("config")
+    if status == Status.READY and not isinstance(config, str):
+        raise StatusError("ready needs the config digest")
+    return StatusReport(node, status, config if isinstance(config, str) else None, counters)
+
+
+class StatusPipe:
+    """The writing end, in a node. Silent when there is no pipe; a vanished reader never crashes the node."""
+
+    def __init__(self, fd: int, node: str) -> None:
+        self.fd, self.node = fd, node
+        self.broken = False
+
+    def send(self, status: Status, config: Optional[str] = None, **counters: int) -> None:
+        if self.fd < 0 or self.broken:
+            return
+        try:
+            os.write(self.fd, encode_status(StatusReport(self.node, status, config, counters)))
+        except OSError:  # the orchestrator is gone: nobody is listening any more
+            self.broken = True
