@@ -56,6 +56,10 @@ def test_total_entropy_of_uniform_cl_and_b():
 
 def test_nte_is_max_normalised():
     assert nte([2.0, 4.0, 1.0, math.nan]) == pytest.approx([0.5, 1.0, 0.25, math.nan], nan_ok=True)
+    # the one rule when TE / max TE is undefined (max <= 0, or no finite TE): NaN everywhere, same length
+    for undefined in ([0.0, 0.0], [0.0, math.nan], [math.nan, math.nan], []):
+        out = nte(undefined)
+        assert out.shape == (len(undefined),) and np.isnan(out).all()
 
 
 def deterministic_world(s_ball, u, paddle):

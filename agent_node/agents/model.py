@@ -74,14 +74,18 @@ def total_entropy(distributions: np.ndarray, axis: int = 0) -> float:
 
 
 def nte(series: Sequence[float]) -> np.ndarray:
-    """Normalised total entropy: the TE series scaled by its maximum (sklearn normalize(norm='max') on a
-    non-negative vector). NaNs are ignored when taking the maximum and stay NaN."""
+    """Normalised total entropy NTE = TE / max TE over the session (the paper's max-norm, sklearn
+    normalize(norm='max') on a non-negative vector), as an array of the series' length.
+
+    The maximum is taken over the finite values; a non-finite TE (NaN: not measured) gives NaN. One rule for
+    the degenerate series: if no value is finite or the maximum is <= 0 (TE is an entropy, so 0 means every
+    distribution is a point mass), TE / max TE is undefined and EVERY entry is NaN, never a guessed scale."""
     v = np.asarray(series, dtype=float)
-    finite = v[np.isfinite(v)]
-    if finite.size == 0:
-        return v.copy()
-    m = np.max(np.abs(finite))
-    return v / m if m > 0 else v.copy()
+    finite = np.isfinite(v)
+    top = float(np.max(v[finite])) if finite.any() else math.nan
+    if not top > 0:
+        return np.full(v.shape, math.nan)
+    return np.where(finite, v / top, math.nan)
 
 
 def sample_categorical(p: np.ndarray, rng: np.random.Generator) -> int:
