@@ -4,7 +4,7 @@
     .venv/bin/python bench/bench_experiment.py --seeds 3 --run quick    # also run --preset quick for real
     .venv/bin/python bench/bench_experiment.py --run paper        # the full paper preset (hours if DP is slow)
 
-1. Per group: a fresh sweep of --seeds seeds x 70 episodes on all local cores (experiment.sweep.run_sweep); from
+1. Per group: a fresh sweep of --seeds seeds x 70 episodes on all local cores (experiment.executors.run_sweep); from
    sessions.csv, the CPU time of one session (its wall time inside its worker), sessions per second per core,
    and the sweep's own wall time.
 2. Projection of `--preset quick` (10 seeds) and `--preset paper` (100 seeds) on this machine's cores:
@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -26,13 +27,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from experiment.sweep import PAPER_GROUPS, PRESETS, SweepSpec, parse_groups, read_table, run_sweep, spec_from_preset  # noqa: E402
+from experiment.executors import run_sweep  # noqa: E402
+from experiment.spec import PAPER_GROUPS, PRESETS, SweepSpec, parse_groups, spec_from_preset  # noqa: E402
+from experiment.tables import read_table  # noqa: E402
+from rig.loop import run_session  # noqa: E402
+from rig.progress import ProgressBar  # noqa: E402
 
 
 def per_group_cost(seeds: int, episodes: int, jobs: int, out: Path, groups) -> dict:
     spec = SweepSpec(groups=parse_groups(groups), seeds=tuple(range(1000, 1000 + seeds)), episodes=episodes)
     t0 = time.monotonic()
-    res = run_sweep(spec, out, jobs=jobs, progress=False)
+    res = run_sweep(spec, out, run_session, jobs=jobs)
     wall = time.monotonic() - t0
     rows = read_table(out / "sessions.csv")
     cost, wall_cost = {}, {}
@@ -83,10 +88,11 @@ def main() -> int:
         out = base / f"preset-{args.run}"
         spec = spec_from_preset(args.run, groups=args.groups.split(","))
         t0 = time.monotonic()
-        res = run_sweep(spec, out, jobs=cores, progress=None)
+        res = run_sweep(spec, out, run_session, jobs=cores,
+                        progress=functools.partial(ProgressBar, label="sweep", unit="sessions"))
         wall = time.monotonic() - t0
         t0 = time.monotonic()
-        again = run_sweep(spec, out, jobs=cores, progress=False)
+        again = run_sweep(spec, out, run_session, jobs=cores)
         cached = time.monotonic() - t0
         print(f"\n3. MEASURED --preset {args.run}: {len(spec.groups) * len(spec.seeds)} sessions in {wall:.1f} s "
               f"({wall / 60:.2f} min; {res.computed} computed, {len(res.failures)} failed); cached re-run "

@@ -1,1 +1,12 @@
-"""The paper's experiment: the sweep (groups, spec, cache, executors, tables), its statistics and its report."""
+"""The paper's experiment: a sweep of groups x seeds and what is made of it.
+
+    spec       groups, presets, SweepSpec (what to run)
+    cache      one JSON entry per session, keyed by configuration and source fingerprint
+    executors  run_sweep with a caller-given runner: serial, process pool or Dask, failures isolated
+    tables     the tidy CSVs and config.json, rebuilt from the cache
+    stats      the tests and estimators of the report
+    report     loading a sweep's folder, the summaries and report.md
+    figures    the report's matplotlib figures
+
+Below rig/: nothing here imports rig or rclpy; a session is run by the runner the caller passes in.
+"""

@@ -5,6 +5,7 @@ Wired into rig/cli.py: `add_parsers(sub)` in build_parser, COMMANDS in main's ta
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 from pathlib import Path
@@ -36,7 +37,7 @@ Non-default --timing / --aggregation write report-<timing>-<aggregation>.md besi
 
 
 def _groups(text: str):
-    from experiment.sweep import SweepError, parse_groups
+    from experiment.spec import SweepError, parse_groups
 
     try:
         parse_groups(text)  # validate now, for the error message; build later, with --dp-replan
@@ -48,7 +49,7 @@ def _groups(text: str):
 def add_parsers(sub) -> None:
     """Add `experiment` and `report` to rig's subparsers (and to its {a,b,...} metavar, if it lists them)."""
     from recorder.metrics import AGGREGATIONS, TIMINGS
-    from experiment.sweep import PRESETS, VIAS
+    from experiment.spec import PRESETS, VIAS
     from stim_encoder.encoding import CONDITIONS
 
     ex = sub.add_parser("experiment", help="run the paper's sweep of groups x seeds (cached, parallel)",
@@ -91,7 +92,8 @@ def add_parsers(sub) -> None:
 
 
 def cmd_experiment(args) -> int:
-    from experiment.sweep import SweepError, run_sweep, spec_from_preset
+    from experiment.executors import run_sweep
+    from experiment.spec import SweepError, spec_from_preset
 
     try:
         spec = spec_from_preset(args.preset, groups=args.groups, seeds=args.seeds, first_seed=args.first_seed,
@@ -99,17 +101,33 @@ def cmd_experiment(args) -> int:
                                 via=args.via, dp_replan=args.dp_replan)
     except SweepError as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
-    if args.via == "graph" and not _private_network():
-        raise SystemExit("rig experiment: error: --via graph starts DDS participants; run it inside a private "
-                         "network namespace: unshare -n sh -c 'ip link set lo up; rig experiment ...'")
+    if args.via == "graph":
+        if args.scheduler:
+            raise SystemExit("rig experiment: error: graph sessions run here, one at a time; drop --scheduler "
+                             "for --via graph")
+        if not _private_network():
+            raise SystemExit("rig experiment: error: --via graph starts DDS participants; run it inside a private "
+                             "network namespace: unshare -n sh -c 'ip link set lo up; rig experiment ...'")
+        from rig.session import GraphRunner
+
+        # one graph at a time, in this process: each session is a whole node graph of its own
+        runner, jobs = GraphRunner(args.out / "graph"), 1
+    else:
+        from rig.loop import run_session
+
+        runner, jobs = run_session, args.jobs
+    progress = None
+    if not args.no_progress:
+        from rig.progress import ProgressBar
+
+        progress = functools.partial(ProgressBar, label="sweep", unit="sessions")
     n = len(spec.groups) * len(spec.seeds)
     print(f"experiment: {len(spec.groups)} groups x {len(spec.seeds)} seeds = {n} sessions of "
           + (f"{spec.episodes} episodes" if spec.episodes else f"{spec.minutes:g} min")
           + f", {spec.via}, " + (f"Dask at {args.scheduler}" if args.scheduler else
-                                 f"{args.jobs or os.cpu_count()} local jobs") + f" -> {args.out}", file=sys.stderr)
+                                 f"{jobs or os.cpu_count()} local jobs") + f" -> {args.out}", file=sys.stderr)
     try:
-        res = run_sweep(spec, args.out, jobs=args.jobs, scheduler=args.scheduler,
-                        progress=False if args.no_progress else None)
+        res = run_sweep(spec, args.out, runner, jobs=jobs, scheduler=args.scheduler, progress=progress)
     except SweepError as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
     except KeyboardInterrupt:

@@ -6,9 +6,11 @@ import statistics
 import pytest
 from scipy import stats as sps
 
+from experiment.executors import run_sweep
 from experiment.report import ReportError, write_report
-from rig.loop import SessionConfig, run_session
-from experiment.sweep import SweepSpec, parse_groups, run_sweep
+from experiment.spec import SweepSpec, parse_groups
+from rig.loop import run_session
+from rig_interfaces.config import SessionConfig
 
 EPISODES, SEEDS = 10, (0, 1, 2, 3, 4)
 GROUPS = {"random": ("random", {}), "CFL-2": ("cfl", {"memory": 2}), "AIF-1": ("aif", {})}
@@ -17,8 +19,8 @@ GROUPS = {"random": ("random", {}), "CFL-2": ("cfl", {"memory": 2}), "AIF-1": ("
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("sweep")
-    run_sweep(SweepSpec(groups=parse_groups(",".join(GROUPS)), seeds=SEEDS, episodes=EPISODES), d, jobs=2,
-              progress=False)
+    run_sweep(SweepSpec(groups=parse_groups(",".join(GROUPS)), seeds=SEEDS, episodes=EPISODES), d, run_session,
+              jobs=2)
     return d
 
 

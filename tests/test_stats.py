@@ -1,4 +1,4 @@
-"""recorder/stats.py against values worked out by hand (or by closed-form textbook formulas) in the test."""
+"""experiment/stats.py against values worked out by hand (or by closed-form textbook formulas) in the test."""
 import math
 
 import pytest

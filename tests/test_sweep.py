@@ -2,14 +2,22 @@
 import json
 import math
 import os
+import subprocess
+import sys
 
 import pytest
 
-from rig.loop import SessionConfig, run_session
-from experiment.sweep import (Group, SweepError, SweepSpec, cache_path, nte, parse_group, parse_groups, read_table,
-                       run_sweep, spec_from_preset)
+from agent_node.agents.model import nte
+from experiment import cache
+from experiment.cache import cache_path, source_fingerprint
+from experiment.executors import run_sweep
+from experiment.spec import Group, SweepError, SweepSpec, parse_group, parse_groups, spec_from_preset
+from experiment.tables import read_table
+from rig.loop import run_session
+from rig_interfaces.config import SessionConfig
 
 EPISODES = 8
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def spec(groups="random,CFL-2", seeds=(0, 1), episodes=EPISODES, **kw):
@@ -24,6 +32,14 @@ def tables(d):
 def counting():
     calls = []
     return calls, (lambda task, payload: calls.append((task.group.name, task.seed)))
+
+
+def refusing_cfl(cfg):
+    """A runner whose CFL sessions all fail, as a broken agent would; the others are played as usual. Module
+    level, so it pickles for the process pool."""
+    if cfg.agent == "cfl":
+        raise RuntimeError(f"refused: memory {cfg.agent_params.get('memory', 1)}")
+    return run_session(cfg)
 
 
 def test_groups_and_presets():
@@ -45,7 +61,7 @@ def test_groups_and_presets():
 
 def test_tables_are_the_sessions(tmp_path):
     s = spec()
-    run_sweep(s, tmp_path, jobs=1, progress=False)
+    run_sweep(s, tmp_path, run_session, jobs=1)
     rallies = read_table(tmp_path / "rallies.csv")
     for g in s.groups:
         for seed in s.seeds:
@@ -70,79 +86,134 @@ def test_tables_are_the_sessions(tmp_path):
 def test_second_run_computes_nothing_and_gives_identical_tables(tmp_path):
     s = spec()
     calls, cb = counting()
-    first = run_sweep(s, tmp_path, jobs=1, progress=False, on_session=cb)
+    first = run_sweep(s, tmp_path, run_session, jobs=1, on_session=cb)
     assert first.computed == 4 and len(calls) == 4
     before = tables(tmp_path)
     calls.clear()
-    second = run_sweep(s, tmp_path, jobs=1, progress=False, on_session=cb)
+    second = run_sweep(s, tmp_path, run_session, jobs=1, on_session=cb)
     assert (second.computed, second.cached, calls) == (0, 4, [])
     assert tables(tmp_path) == before
 
 
 def test_resume_after_a_partial_run_and_a_torn_entry(tmp_path):
-    run_sweep(spec(seeds=(0, 1)), tmp_path / "a", jobs=1, progress=False)
+    run_sweep(spec(seeds=(0, 1)), tmp_path / "a", run_session, jobs=1)
     # a killed writer can leave only a stray temp file (the rename never happened): not an entry
     key = json.loads((tmp_path / "a" / "config.json").read_text())["groups"][0]["cache_key"]
     (cache_path(tmp_path / "a", key, 0).parent / ".2.json.123.tmp").write_text('{"key": "')
     # and a corrupt entry (e.g. disk trouble) is recomputed, not trusted
     cache_path(tmp_path / "a", key, 1).write_text("{not json")
     calls, cb = counting()
-    res = run_sweep(spec(seeds=(0, 1, 2, 3)), tmp_path / "a", jobs=1, progress=False, on_session=cb)
+    res = run_sweep(spec(seeds=(0, 1, 2, 3)), tmp_path / "a", run_session, jobs=1, on_session=cb)
     assert sorted(calls) == [("CFL-2", 2), ("CFL-2", 3), ("random", 1), ("random", 2), ("random", 3)]
     assert res.cached == 3
-    run_sweep(spec(seeds=(0, 1, 2, 3)), tmp_path / "b", jobs=1, progress=False)
+    run_sweep(spec(seeds=(0, 1, 2, 3)), tmp_path / "b", run_session, jobs=1)
     assert tables(tmp_path / "a") == tables(tmp_path / "b")
 
 
-def test_a_failing_session_is_recorded_and_the_others_complete(tmp_path):
+def test_a_bad_group_is_refused_before_anything_runs(tmp_path):
     bad = Group("CFL-bad", "cfl", {"memory": 0})  # memory must be >= 1: the agent refuses it
     s = SweepSpec(groups=(bad,) + parse_groups("random"), seeds=(0, 1), episodes=EPISODES)
+    calls, cb = counting()
     with pytest.raises(SweepError, match="CFL-bad"):
-        run_sweep(s, tmp_path, jobs=1, progress=False)  # by default caught before anything runs
-    res = run_sweep(s, tmp_path, jobs=2, progress=False, validate=False)
+        run_sweep(s, tmp_path, run_session, jobs=1, on_session=cb)
+    with pytest.raises(SweepError, match="CFL-bad"):  # SessionConfig refuses it too, whatever validate says
+        run_sweep(s, tmp_path, run_session, jobs=1, validate=False, on_session=cb)
+    assert calls == [] and not (tmp_path / "rallies.csv").exists()
+
+
+def test_a_runner_that_cannot_reach_workers_is_refused(tmp_path):
+    with pytest.raises(SweepError, match="cannot be sent to worker processes"):
+        run_sweep(spec(), tmp_path, lambda cfg: run_session(cfg), jobs=2)
+
+
+def test_a_failing_session_is_recorded_and_the_others_complete(tmp_path):
+    s = spec(groups="CFL-2,random")
+    res = run_sweep(s, tmp_path, refusing_cfl, jobs=2)
     assert res.computed == 2 and len(res.failures) == 2
     fails = read_table(tmp_path / "failures.csv")
-    assert [(f["group"], f["seed"]) for f in fails] == [("CFL-bad", 0), ("CFL-bad", 1)] or \
-           sorted((f["group"], f["seed"]) for f in fails) == [("CFL-bad", 0), ("CFL-bad", 1)]
-    assert all("memory" in f["error"] and json.loads(f["config"])["agent_params"] == {"memory": 0} for f in fails)
+    assert sorted((f["group"], f["seed"]) for f in fails) == [("CFL-2", 0), ("CFL-2", 1)]
+    assert all(f["error"] == "RuntimeError: refused: memory 2" for f in fails)
+    assert all(json.loads(f["config"])["agent_params"] == {"memory": 2} for f in fails)
     sessions = read_table(tmp_path / "sessions.csv")
-    assert {(r["group"], r["status"]) for r in sessions} == {("CFL-bad", "failed"), ("random", "ok")}
+    assert {(r["group"], r["status"]) for r in sessions} == {("CFL-2", "failed"), ("random", "ok")}
     assert {r["group"] for r in read_table(tmp_path / "rallies.csv")} == {"random"}
     # failures are not cached: a rerun tries them again
-    again = run_sweep(s, tmp_path, jobs=1, progress=False, validate=False)
+    again = run_sweep(s, tmp_path, refusing_cfl, jobs=1)
     assert again.cached == 2 and len(again.failures) == 2
 
 
 def test_parallel_equals_serial(tmp_path):
     s = spec(groups="random,CFL-4,AIF-1", seeds=(3, 4, 5))
-    run_sweep(s, tmp_path / "serial", jobs=1, progress=False)
-    res = run_sweep(s, tmp_path / "pool", jobs=2, progress=False)
+    run_sweep(s, tmp_path / "serial", run_session, jobs=1)
+    res = run_sweep(s, tmp_path / "pool", run_session, jobs=2)
     assert res.computed == 9
     assert tables(tmp_path / "serial") == tables(tmp_path / "pool")
 
 
-def test_nte_is_max_normalised():
-    assert nte([2.0, 4.0, math.nan, 1.0])[:2] == [0.5, 1.0]
+def test_nte_is_max_normalised_and_nan_when_undefined(tmp_path):
     out = nte([2.0, 4.0, math.nan, 1.0])
-    assert math.isnan(out[2]) and out[3] == 0.25
+    assert list(out[:2]) == [0.5, 1.0] and math.isnan(out[2]) and out[3] == 0.25
+    # the one rule (agent_node.agents.model.nte): max TE <= 0 or no finite TE -> NTE undefined, NaN everywhere
     assert all(math.isnan(v) for v in nte([math.nan, math.nan]))
+    assert all(math.isnan(v) for v in nte([0.0, 0.0, math.nan]))
+    # and the tables use that very function: a sweep's NTE columns are nte() of its TE columns
+    run_sweep(spec(groups="CFL-2,random", seeds=(0,)), tmp_path, run_session, jobs=1)
+    rows = read_table(tmp_path / "diagnostics.csv")
+    for g in ("CFL-2", "random"):
+        mine = [r for r in rows if r["group"] == g]
+        for k in ("te_b", "te_c", "te_cl"):
+            expected = nte([r[k] for r in mine])
+            got = [r[f"n{k}"] for r in mine]
+            assert got == pytest.approx(list(expected), nan_ok=True)
+    assert all(math.isnan(r["nte_b"]) for r in rows if r["group"] == "CFL-2")  # CFL has no B: TE NaN
 
 
-def _private_network():
-    with open("/proc/net/dev") as f:
-        return {line.split(":")[0].strip() for line in f.readlines()[2:]} <= {"lo"}
+def test_fingerprint_covers_the_outcome_files_and_skips_missing_ones(tmp_path, monkeypatch):
+    for rel in ("a/core.py", "a/pkg/x.py", "b.xml"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(rel)
+    monkeypatch.setattr(cache, "ROOT", tmp_path)
+    monkeypatch.setattr(cache, "SIM_SOURCES", ("a/core.py", "a/pkg", "not/yet/there.py"))
+    monkeypatch.setattr(cache, "GRAPH_SOURCES", ("b.xml",))
+    base, graph = source_fingerprint(), source_fingerprint("graph")
+    assert base != graph
+    (tmp_path / "a/pkg/x.py").write_text("edited")
+    assert source_fingerprint() != base
+    (tmp_path / "a/unlisted.py").write_text("not part of the outcome")
+    (tmp_path / "a/pkg/x.py").write_text("a/pkg/x.py")
+    assert source_fingerprint() == base
 
 
+def test_fingerprint_names_the_layout():
+    listed = cache.SIM_SOURCES + cache.GRAPH_SOURCES
+    assert all(not os.path.isabs(p) for p in listed)
+    for core in ("pong_game_node/game.py", "stim_encoder/encoding.py", "agent_node/decoding.py",
+                 "agent_node/agents", "rig_interfaces/config.py", "rig_interfaces/seeding.py", "rig/loop.py"):
+        assert core in cache.SIM_SOURCES and os.path.exists(os.path.join(ROOT, core))
+
+
+def test_the_experiment_imports_neither_rig_nor_rclpy():
+    # in a fresh interpreter: this one has imported rig already
+    code = ("import importlib, pkgutil, sys, experiment\n"
+            "for m in pkgutil.iter_modules(experiment.__path__):\n"
+            "    importlib.import_module('experiment.' + m.name)\n"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rig', 'rclpy'))\n"
+            "print(bad); sys.exit(1 if bad else 0)\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.slow
 def test_dask_local_cluster_gives_identical_tables(tmp_path):
     distributed = pytest.importorskip("distributed", reason="Dask is an optional extra: pip install '.[cluster]'")
     if not _private_network():
         pytest.skip("the Dask cluster opens sockets: run inside a private network namespace (unshare -n)")
     s = spec(groups="random,CFL-3", seeds=(0, 1, 2))
-    run_sweep(s, tmp_path / "serial", jobs=1, progress=False)
+    run_sweep(s, tmp_path / "serial", run_session, jobs=1)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None, protocol="tcp") as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        res = run_sweep(s, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+        res = run_sweep(s, tmp_path / "dask", run_session, scheduler=cluster.scheduler_address)
     assert res.computed == 6 and not res.failures
     assert tables(tmp_path / "serial") == tables(tmp_path / "dask")
 
@@ -152,15 +223,19 @@ def test_dask_unreachable_scheduler_is_a_clear_error(tmp_path):
     if not _private_network():
         pytest.skip("opens a socket: run inside a private network namespace (unshare -n)")
     with pytest.raises(SweepError, match="cannot reach the Dask scheduler"):
-        run_sweep(spec(seeds=(0,)), tmp_path, scheduler="tcp://127.0.0.1:9", progress=False)
+        run_sweep(spec(seeds=(0,)), tmp_path, run_session, scheduler="tcp://127.0.0.1:9")
 
 
+@pytest.mark.slow
+@pytest.mark.graph
 @pytest.mark.usefixtures("graph_ok")
 def test_graph_sessions_equal_in_process(tmp_path):
+    from rig.session import GraphRunner
+
     s_graph = spec(groups="CFL-2", seeds=(0, 1), episodes=5, via="graph")
-    res = run_sweep(s_graph, tmp_path / "graph", jobs=1, progress=False)
+    res = run_sweep(s_graph, tmp_path / "graph", GraphRunner(tmp_path / "graph" / "graph"), jobs=1)
     assert res.computed == 2 and not res.failures, res.failures
-    run_sweep(spec(groups="CFL-2", seeds=(0, 1), episodes=5), tmp_path / "inproc", jobs=1, progress=False)
+    run_sweep(spec(groups="CFL-2", seeds=(0, 1), episodes=5), tmp_path / "inproc", run_session, jobs=1)
     assert tables(tmp_path / "graph") == tables(tmp_path / "inproc")
 
 
@@ -172,11 +247,9 @@ CLI = ("import argparse, sys\n"
 
 def test_ctrl_c_keeps_finished_sessions_and_a_rerun_resumes(tmp_path):
     import signal
-    import subprocess
-    import sys
     import time
 
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = ROOT
     cmd = [sys.executable, "-c", CLI, "experiment", "--out", str(tmp_path), "--groups", "random,CFL-1",
            "--seeds", "40", "--episodes", "30", "--jobs", "2", "--no-progress"]
     proc = subprocess.Popen(cmd, cwd=root, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -1,0 +1,145 @@
+"""What a sweep is: its groups (the paper's agents and their parameters), seeds and session length.
+
+    groups    'random' (the IS control), 'AIF-1', 'DP-T' (DPEFE, horizon T), 'CFL-T' (memory T), any T >= 1
+    presets   paper: the paper's 13 groups x 100 seeds x 70 episodes; quick: the same groups x 10 seeds
+    spec      SweepSpec: groups x seeds, one session length and condition; spec.config(group, seed) is the
+              SessionConfig of one session, the only thing a runner is given
+
+Pure data and parsing: nothing here runs a session or touches a file.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Dict, Optional, Tuple
+
+from rig_interfaces.config import SessionConfig
+
+PAPER_GROUPS: Tuple[str, ...] = ("random", "AIF-1", "DP-2", "DP-5", "DP-10", "DP-20", "CFL-1", "CFL-2", "CFL-3",
+                                 "CFL-4", "CFL-8", "CFL-16", "CFL-32")
+PRESETS: Dict[str, dict] = {
+    "paper": {"groups": PAPER_GROUPS, "seeds": 100, "episodes": 70},
+    "quick": {"groups": PAPER_GROUPS, "seeds": 10, "episodes": 70},
+}
+# The path a session took. It enters the cache key and the report; which code runs the session is the
+# runner's business (experiment.executors.run_sweep), not the spec's.
+VIAS = ("in-process", "graph")
+# DP-T groups re-plan after every hit / miss and at every rally start on the current model ('outcome'), not on
+# every tick (the dp agent's own default, 'change'): every-tick planning makes the DP groups ~20-90 CPU-s per
+# session and the paper preset ~2 hours on 2 cores, while the plan already gives Q(u|s) for every state, so the
+# agent always acts on its current observation. `rig experiment --dp-replan change` restores the agent default.
+DP_REPLANS = ("outcome", "change")
+DP_SWEEP_REPLAN = "outcome"
+
+
+class SweepError(ValueError):
+    """A sweep that cannot start: bad group, bad arguments, missing optional dependency."""
+
+
+# ---------------------------------------------------------------------------------------------- groups
+
+
+@dataclass(frozen=True)
+class Group:
+    name: str
+    agent: str
+    params: Dict[str, object] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "agent": self.agent, "params": dict(self.params)}
+
+
+_GROUP_RE = re.compile(r"^(DP|CFL)-(\d+)$", re.IGNORECASE)
+
+
+def parse_group(name: str, dp_replan: str = DP_SWEEP_REPLAN) -> Group:
+    """'random', 'AIF-1', 'DP-T' or 'CFL-T' (any T >= 1) -> the agent and its parameters."""
+    if dp_replan not in DP_REPLANS:
+        raise SweepError(f"dp_replan must be one of {', '.join(DP_REPLANS)}, got {dp_replan!r}")
+    text = name.strip()
+    if text.lower() == "random":
+        return Group("random", "random", {})
+    if text.upper() == "AIF-1":
+        return Group("AIF-1", "aif", {})
+    m = _GROUP_RE.match(text)
+    if m and int(m.group(2)) >= 1:
+        kind, t = m.group(1).upper(), int(m.group(2))
+        if kind == "DP":
+            return Group(f"DP-{t}", "dp", {"horizon": t, "replan": dp_replan})
+        return Group(f"CFL-{t}", "cfl", {"memory": t})
+    raise SweepError(f"unknown group {name!r}; valid groups: {', '.join(PAPER_GROUPS)} "
+                     f"(or DP-T / CFL-T for any whole T >= 1)")
+
+
+def parse_groups(text_or_names, dp_replan: str = DP_SWEEP_REPLAN) -> Tuple[Group, ...]:
+    """'G1,G2,...' or a list of names -> the groups, in order; empty or repeated names are refused."""
+    names = text_or_names.split(",") if isinstance(text_or_names, str) else list(text_or_names)
+    names = [n for n in (s.strip() for s in names) if n]
+    if not names:
+        raise SweepError(f"no groups given; valid groups: {', '.join(PAPER_GROUPS)}")
+    groups = tuple(parse_group(n, dp_replan) for n in names)
+    seen = set()
+    for g in groups:
+        if g.name in seen:
+            raise SweepError(f"group {g.name} is given twice")
+        seen.add(g.name)
+    return groups
+
+
+def cost_rank(group: Group) -> float:
+    """A rough cost order (DP planning >> model learning >> CFL / random), used only to start the slowest
+    sessions first so the pool is not left waiting on a long tail."""
+    if group.agent == "dp":
+        return 100.0 + float(group.params.get("horizon", 2))
+    return {"aif": 10.0, "cfl": 1.0}.get(group.agent, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------- spec
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    groups: Tuple[Group, ...]
+    seeds: Tuple[int, ...]
+    episodes: Optional[int] = 70
+    minutes: Optional[float] = None
+    condition: str = "stimulus"
+    tick_s: float = 0.06
+    via: str = "in-process"
+    preset: Optional[str] = None
+
+    def __post_init__(self) -> None:
+        if not self.groups:
+            raise SweepError("a sweep needs at least one group")
+        if not self.seeds:
+            raise SweepError("a sweep needs at least one seed")
+        if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise SweepError(f"seeds must be non-negative integers, got {self.seeds!r}")
+        if (self.episodes is None) == (self.minutes is None):
+            raise SweepError("give exactly one of episodes and minutes")
+        if self.via not in VIAS:
+            raise SweepError(f"via must be one of {VIAS}, got {self.via!r}")
+
+    def config(self, group: Group, seed: int) -> SessionConfig:
+        return SessionConfig(seed=seed, agent=group.agent, agent_params=dict(group.params),
+                             condition=self.condition, episodes=self.episodes, minutes=self.minutes,
+                             tick_s=self.tick_s)
+
+
+def spec_from_preset(preset: str, **overrides) -> SweepSpec:
+    """A preset's spec; groups / seeds / first_seed / episodes / minutes / dp_replan and any SweepSpec field
+    given here replace the preset's."""
+    if preset not in PRESETS:
+        raise SweepError(f"unknown preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+    p = dict(PRESETS[preset])
+    groups = overrides.pop("groups", None) or p["groups"]
+    n_seeds = overrides.pop("seeds", None) or p["seeds"]
+    first_seed = overrides.pop("first_seed", 0)
+    dp_replan = overrides.pop("dp_replan", DP_SWEEP_REPLAN)
+    minutes = overrides.pop("minutes", None)
+    episodes = overrides.pop("episodes", None)
+    if minutes is None and episodes is None:
+        episodes = p["episodes"]
+    return SweepSpec(groups=parse_groups(groups, dp_replan) if not isinstance(groups[0], Group) else tuple(groups),
+                     seeds=tuple(range(first_seed, first_seed + n_seeds)), episodes=episodes, minutes=minutes,
+                     preset=preset, **overrides)
