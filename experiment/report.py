@@ -1,10 +1,14 @@
-"""A sweep's folder -> figures (PNG), summary tables (CSV) and a Markdown report that embeds them.
+"""A sweep's folder -> summary tables (CSV) and a Markdown report that embeds the figures (experiment.figures).
 
-Reads what rig/sweep.py wrote (rallies.csv, diagnostics.csv, sessions.csv, failures.csv, config.json). Every
+Reads what the sweep wrote (experiment.tables: rallies.csv, diagnostics.csv, sessions.csv, failures.csv,
+config.json). Every
 game metric of a session comes from recorder.metrics.window_metrics on that session's rallies, so the report
 and `rig analyze` can never disagree. Timing (paper | simulated) and aggregation (per-rally | per-minute-mean)
 are named in every figure and table title. The biological groups (MCC, HCC, IS) are the box-plot statistics of
 Kagan et al. (2022), Neuron 110:3952, shipped in data/.
+
+Here: loading the folder, the per-session window metrics and their summaries (the tests of the paper's
+claims), and the Markdown. The figures are drawn by experiment.figures from what is computed here.
 
 Outputs (suffix '' for the defaults, else '-<timing>-<aggregation>'):
     report<suffix>.md, summary<suffix>.csv, figures<suffix>/*.png
@@ -16,12 +20,10 @@ import json
 import math
 from collections import defaultdict
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Sequence, Tuple
 
-import numpy as np
-
-from pong_game_node.game import Episode
 from experiment import stats
+from pong_game_node.game import Episode
 from recorder.metrics import AGGREGATIONS, TIMINGS, window_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,100 +160,19 @@ SUMMARY_COLUMNS = ("group", "metric", "n_sessions", "n_pairs", "n_missing_pairs"
                    "relchange_ci_high", "n_zero_baseline", "relchange_paper_rule_pct")
 
 
-# ---------------------------------------------------------------------------------------------- figures
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+# ---------------------------------------------------------------------------------------------- for the figures
 
 
 def _label(timing: str, aggregation: str) -> str:
+    """The timing and aggregation in words, for every figure and table title."""
     t = "paper timing (episode i at i*20/N min)" if timing == "paper" else "simulated timing"
     a = "per-rally" if aggregation == "per-rally" else "per-minute-mean (the paper's aggregation)"
     return f"{a}, {t}"
 
 
-def fig_boxes(per, box, metric: str, path: Path, label: str) -> None:
-    plt = _plt()
-    groups = list(per)
-    fig, ax = plt.subplots(figsize=(max(8, 0.9 * (len(groups) + 3)), 4.5))
-    pos, ticks, names = 0.0, [], []
-    colours = {"0-5": "#9ecae1", "5-20": "#3182bd"}
-    for g in groups:
-        for j, w in enumerate(WINDOWS):
-            vals = [v for v in per[g][metric][w] if math.isfinite(v)]
-            if vals:
-                bp = ax.boxplot([vals], positions=[pos + 0.4 * j], widths=0.35, patch_artist=True,
-                                showfliers=True, flierprops={"markersize": 2})
-                bp["boxes"][0].set_facecolor(colours[w])
-        ticks.append(pos + 0.2)
-        names.append(g)
-        pos += 1.0
-    for g in BIO_GROUPS:
-        for j, w in enumerate(WINDOWS):
-            s = box.get((g, w, metric))
-            if s:
-                bx = ax.bxp([{"whislo": s["min"], "q1": s["lower"], "med": s["median"], "q3": s["upper"],
-                              "whishi": s["max"], "mean": s["mean"], "label": g}], positions=[pos + 0.4 * j],
-                            widths=0.35, patch_artist=True, showmeans=True, showfliers=False)
-                bx["boxes"][0].set_facecolor(colours[w])
-                bx["boxes"][0].set_hatch("//")
-        ticks.append(pos + 0.2)
-        names.append(f"{g}\n(data)")
-        pos += 1.0
-    ax.axvline(len(groups) - 0.3, color="grey", lw=0.8, ls=":")
-    ax.set_xticks(ticks)
-    ax.set_xticklabels(names, rotation=45, ha="right", fontsize=8)
-    ax.set_ylabel(METRIC_LABEL[metric])
-    from matplotlib.patches import Patch
-
-    ax.legend(handles=[Patch(facecolor=colours[w], label=f"minutes {w}") for w in WINDOWS] +
-              [Patch(facecolor="white", hatch="//", edgecolor="k", label="Kagan et al. 2022 (digitised)")],
-              fontsize=7, loc="upper left")
-    ax.set_title(f"{METRIC_LABEL[metric]}: minutes 0-5 vs 5-20 per group\n{label}; hatched: biological data "
-                 f"(aggregation as in the source figure)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def fig_relative(rows: List[dict], path: Path, label: str) -> None:
-    plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for ax, m in zip(axes, METRICS):
-        rr = [r for r in rows if r["metric"] == m]
-        x = np.arange(len(rr))
-        y = np.array([r["relchange_pct"] for r in rr], dtype=float)
-        lo = np.array([r["relchange_ci_low"] for r in rr], dtype=float)
-        hi = np.array([r["relchange_ci_high"] for r in rr], dtype=float)
-        ax.bar(x, np.nan_to_num(y), color="#3182bd", alpha=0.8, label="ratio of group means (all sessions)")
-        ax.errorbar(x, y, yerr=[np.nan_to_num(y - lo), np.nan_to_num(hi - y)], fmt="none", ecolor="k", capsize=2,
-                    lw=0.8)
-        ax.scatter(x, [r["relchange_paper_rule_pct"] for r in rr], marker="x", color="#d62728", zorder=3,
-                   label="paper's rule (drops zero baselines)")
-        for xi, r in zip(x, rr):
-            if r["n_zero_baseline"]:
-                ax.annotate(f"{r['n_zero_baseline']}z", (xi, 0), fontsize=6, ha="center", va="top")
-        ax.axhline(0, color="k", lw=0.6)
-        ax.set_xticks(x)
-        ax.set_xticklabels([r["group"] for r in rr], rotation=60, ha="right", fontsize=7)
-        ax.set_ylabel("relative change 5-20 vs 0-5 (%)")
-        ax.set_title(METRIC_LABEL[m] + (" (a fall is better)" if m == "percent_aces" else ""), fontsize=9)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"Relative change per group, 100 (mean 5-20 - mean 0-5) / mean 0-5 with bootstrap 95% CI; "
-                 f"'kz' = k sessions with a zero baseline (kept)\n{label}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def regression_rows(sweep: dict, timing: str) -> Dict[str, dict]:
-    """group -> per-minute average rally length of every session, pooled OLS over (session, minute) points."""
+    """group -> per-minute average rally length of every session, pooled OLS over (session, minute) points
+    (what experiment.figures.fig_regression draws)."""
     out = {}
     for g in sweep["groups"]:
         xs, ys, series = [], [], []
@@ -266,117 +187,6 @@ def regression_rows(sweep: dict, timing: str) -> Dict[str, dict]:
                     ys.append(v)
         out[g] = {"fit": stats.ols(xs, ys), "series": series}
     return out
-
-
-def fig_regression(reg: Dict[str, dict], path: Path, timing: str) -> None:
-    plt = _plt()
-    n = len(reg)
-    cols = min(4, n)
-    rows_ = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows_, cols, figsize=(3.6 * cols, 2.8 * rows_), squeeze=False, sharey=True)
-    x0 = np.linspace(0, 20, 50)
-    for ax, (g, d) in zip(axes.flat, reg.items()):
-        arr = np.array(d["series"], dtype=float) if d["series"] else np.full((0, 20), np.nan)
-        with np.errstate(invalid="ignore"):
-            mins = np.arange(20) + 0.5
-            if arr.size:
-                import warnings
-
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    ax.plot(mins, np.nanmean(arr, axis=0), "o", ms=3, color="#3182bd",
-                            label="mean over sessions")
-        fit = d["fit"]
-        yhat, lo, hi = fit["band"](x0)
-        ax.plot(x0, yhat, color="#d62728", lw=1)
-        ax.fill_between(x0, lo, hi, color="#d62728", alpha=0.2, lw=0)
-        ax.set_title(f"{g}: slope {fit['slope']:+.4f}/min, p={fit['p']:.2g}", fontsize=8)
-        ax.set_xlim(0, 20)
-    for ax in list(axes.flat)[n:]:
-        ax.axis("off")
-    for ax in list(axes.flat)[:n]:
-        ax.set_xlabel("minute", fontsize=8)
-    for ax in axes[:, 0]:
-        ax.set_ylabel("avg rally length")
-    fig.suptitle("Average rally length per minute (rallies starting in that minute), OLS over all (session, minute) "
-                 f"points with 95% confidence band; {'paper' if timing == 'paper' else 'simulated'} timing",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def _episode_curves(sweep: dict, group: str, key: str):
-    """Mean and SEM over sessions of a diagnostics column per episode index."""
-    series = [[d[key] for d in rows] for (g, s), rows in sorted(sweep["diagnostics"].items()) if g == group]
-    if not series:
-        return None
-    n = max(len(s) for s in series)
-    arr = np.full((len(series), n), np.nan)
-    for i, s in enumerate(series):
-        arr[i, :len(s)] = s
-    m = np.array([stats.mean(arr[:, j]) for j in range(n)])
-    e = np.array([stats.sem(arr[:, j]) for j in range(n)])
-    if not np.isfinite(m).any():
-        return None
-    return np.arange(n), m, e
-
-
-def fig_gamma(sweep: dict, path: Path) -> bool:
-    plt = _plt()
-    cfl = [g for g in sweep["groups"] if g.startswith("CFL-")]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    curves = {g: c for g in cfl if (c := _episode_curves(sweep, g, "gamma")) is not None}
-    positive = [v for _, m, _ in curves.values() for v in m if v > 0]
-    # a log axis cannot show 0: the floor is half the smallest positive mean; a band reaching below it is
-    # drawn down to the floor (it runs off the axis), and episodes whose mean is 0 are left out of the line
-    floor = 0.5 * min(positive) if positive else 1e-3
-    for g, (x, m, e) in curves.items():
-        pos = m > 0
-        ax.plot(x[pos], m[pos], lw=1, label=g)
-        ax.fill_between(x[pos], np.clip((m - e)[pos], floor, None), (m + e)[pos], alpha=0.12, lw=0)
-    drawn = bool(curves)
-    ax.set_yscale("log")
-    ax.set_ylim(bottom=floor)
-    ax.set_xlabel("episode (rally) of the session")
-    ax.set_ylabel("Gamma (risk), mean +- SEM over sessions")
-    ax.set_title("CFL groups: Gamma at the last act of each rally, mean +- SEM over sessions (log scale)\n"
-                 "a band below the axis floor runs off it; means of 0 are not drawn", fontsize=9)
-    if drawn:
-        ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return drawn
-
-
-def fig_nte(sweep: dict, path: Path) -> bool:
-    plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    drawn = False
-    model_groups = [g for g in ("DP-5", "AIF-1") if g in sweep["groups"]]
-    for ax, key, groups, title in ((axes[0], "nte_b", model_groups, "NTE of B (transition model)"),
-                                   (axes[1], "nte_c", model_groups, "NTE of C (preferences)"),
-                                   (axes[2], "nte_cl", [g for g in sweep["groups"] if g.startswith("CFL-")],
-                                    "NTE of CL (CFL state-action mapping)")):
-        for g in groups:
-            c = _episode_curves(sweep, g, key)
-            if c is None:
-                continue
-            x, m, e = c
-            ax.plot(x, m, lw=1, label=g)
-            ax.fill_between(x, m - e, m + e, alpha=0.15, lw=0)
-            drawn = True
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("episode (rally) of the session")
-        ax.set_ylabel("NTE = TE / max TE of the session")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-    fig.suptitle("Normalised total entropy at the last act of each rally, mean +- SEM over sessions", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return drawn
 
 
 # ---------------------------------------------------------------------------------------------- report
@@ -456,6 +266,10 @@ def write_report(out_dir: Path, timing: str = DEFAULT_TIMING, aggregation: str =
         raise ReportError(f"timing must be one of {TIMINGS}, got {timing!r}")
     if aggregation not in AGGREGATIONS:
         raise ReportError(f"aggregation must be one of {AGGREGATIONS}, got {aggregation!r}")
+    # imported here, not at the top: figures reads this module's vocabulary (METRICS, WINDOWS, ...), and
+    # matplotlib is loaded only to draw
+    from experiment import figures
+
     out_dir = Path(out_dir)
     sweep = load_sweep(out_dir)
     suffix = "" if (timing, aggregation) == (DEFAULT_TIMING, DEFAULT_AGGREGATION) else f"-{timing}-{aggregation}"
@@ -476,15 +290,15 @@ def write_report(out_dir: Path, timing: str = DEFAULT_TIMING, aggregation: str =
     figs = {}
     for m in METRICS:
         p = fig_dir / f"box_{m}.png"
-        fig_boxes(per, box, m, p, label)
+        figures.fig_boxes(per, box, m, p, label)
         figs[f"box_{m}"] = p
-    fig_relative(rows, fig_dir / "relative_change.png", label)
+    figures.fig_relative(rows, fig_dir / "relative_change.png", label)
     figs["relative"] = fig_dir / "relative_change.png"
     reg = regression_rows(sweep, timing)
-    fig_regression(reg, fig_dir / "per_minute_regression.png", timing)
+    figures.fig_regression(reg, fig_dir / "per_minute_regression.png", timing)
     figs["regression"] = fig_dir / "per_minute_regression.png"
-    has_gamma = fig_gamma(sweep, fig_dir / "gamma.png")
-    has_nte = fig_nte(sweep, fig_dir / "nte.png")
+    has_gamma = figures.fig_gamma(sweep, fig_dir / "gamma.png")
+    has_nte = figures.fig_nte(sweep, fig_dir / "nte.png")
 
     # the other timing, for the headline metric: with 70 episodes the two clocks disagree (a session that hits
     # more lasts longer in simulated time), so the reader sees both
