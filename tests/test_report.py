@@ -24,17 +24,29 @@ def sweep_dir(tmp_path_factory):
     return d
 
 
+@pytest.fixture(scope="module")
+def default_report(sweep_dir):
+    """The default report, rendered once; the tests below only read it (or write other timings beside it)."""
+    return write_report(sweep_dir)
+
+
+@pytest.fixture(scope="module")
+def fresh():
+    """group -> the episodes of each seed's session, played here in-process (not read from the sweep's tables),
+    once for the whole module."""
+    return {g: [run_session(SessionConfig(seed=s, agent=agent, agent_params=params, episodes=EPISODES)).episodes
+                for s in SEEDS] for g, (agent, params) in GROUPS.items()}
+
+
 def summary(path):
     with open(path, newline="") as f:
         return {(r["group"], r["metric"]): r for r in csv.DictReader(f)}
 
 
-def by_hand(group, window, metric, timing="paper"):
-    """Per-rally metric of each session, straight from fresh in-process sessions (not from the sweep's tables)."""
-    agent, params = GROUPS[group]
+def by_hand(fresh, group, window, metric, timing="paper"):
+    """Per-rally metric of each session, straight from the fresh in-process sessions."""
     out = []
-    for s in SEEDS:
-        eps = run_session(SessionConfig(seed=s, agent=agent, agent_params=params, episodes=EPISODES)).episodes
+    for eps in fresh[group]:
         mins = [i * 20 / len(eps) for i in range(len(eps))] if timing == "paper" else [e.start_s / 60 for e in eps]
         lo, hi = (0, 5) if window == "0-5" else (5, 20)
         hits = [e.hits for m, e in zip(mins, eps) if lo <= m < hi]
@@ -49,8 +61,8 @@ def by_hand(group, window, metric, timing="paper"):
     return out
 
 
-def test_report_files_exist_and_figures_are_embedded(sweep_dir):
-    report = write_report(sweep_dir)
+def test_report_files_exist_and_figures_are_embedded(sweep_dir, default_report):
+    report = default_report
     assert report == sweep_dir / "report.md"
     text = report.read_text()
     figs = sorted((sweep_dir / "figures").glob("*.png"))
@@ -65,12 +77,11 @@ def test_report_files_exist_and_figures_are_embedded(sweep_dir):
 
 
 @pytest.mark.parametrize("metric", ["average_rally_length", "percent_aces", "percent_long_rallies"])
-def test_summary_equals_metrics_computed_independently(sweep_dir, metric):
-    write_report(sweep_dir)
+def test_summary_equals_metrics_computed_independently(sweep_dir, default_report, fresh, metric):
     rows = summary(sweep_dir / "summary.csv")
     mwu = {}
     for g in GROUPS:
-        a, b = by_hand(g, "0-5", metric), by_hand(g, "5-20", metric)
+        a, b = by_hand(fresh, g, "0-5", metric), by_hand(fresh, g, "5-20", metric)
         r = rows[(g, metric)]
         assert float(r["mean_0_5"]) == pytest.approx(statistics.mean(a))
         assert float(r["sem_0_5"]) == pytest.approx(statistics.stdev(a) / math.sqrt(len(a)))
@@ -85,7 +96,7 @@ def test_summary_equals_metrics_computed_independently(sweep_dir, metric):
         if d:
             assert float(r["wilcoxon_p"]) == pytest.approx(sps.wilcoxon(d).pvalue)
         if g != "random":
-            mwu[g] = sps.mannwhitneyu(b, by_hand("random", "5-20", metric)).pvalue
+            mwu[g] = sps.mannwhitneyu(b, by_hand(fresh, "random", "5-20", metric)).pvalue
             assert float(r["mwu_p"]) == pytest.approx(mwu[g])
     # Holm over the two comparisons with random, by hand
     (g1, p1), (g2, p2) = sorted(mwu.items(), key=lambda kv: kv[1])
@@ -93,8 +104,7 @@ def test_summary_equals_metrics_computed_independently(sweep_dir, metric):
     assert float(rows[(g2, metric)]["mwu_p_holm"]) == pytest.approx(max(min(1, 2 * p1), min(1, p2)))
 
 
-def test_per_minute_mean_and_simulated_timing_are_labelled_and_separate(sweep_dir):
-    write_report(sweep_dir)
+def test_per_minute_mean_and_simulated_timing_are_labelled_and_separate(sweep_dir, default_report):
     default = (sweep_dir / "summary.csv").read_text()
     report = write_report(sweep_dir, timing="simulated", aggregation="per-minute-mean")
     assert report.name == "report-simulated-per-minute-mean.md"
@@ -106,10 +116,10 @@ def test_per_minute_mean_and_simulated_timing_are_labelled_and_separate(sweep_di
     assert (sweep_dir / "summary.csv").read_text() == default  # the default report is left alone
 
 
-def test_simulated_timing_summary_matches_by_hand(sweep_dir):
+def test_simulated_timing_summary_matches_by_hand(sweep_dir, fresh):
     write_report(sweep_dir, timing="simulated")
     rows = summary(sweep_dir / "summary-simulated-per-rally.csv")
-    a = by_hand("CFL-2", "0-5", "average_rally_length", timing="simulated")
+    a = by_hand(fresh, "CFL-2", "0-5", "average_rally_length", timing="simulated")
     assert float(rows[("CFL-2", "average_rally_length")]["mean_0_5"]) == pytest.approx(statistics.mean(a))
     # 10 episodes last ~3 simulated minutes: minutes 5-20 hold no rally, and the report says so with NaN
     assert math.isnan(float(rows[("CFL-2", "average_rally_length")]["mean_5_20"]))
