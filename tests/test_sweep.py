@@ -203,6 +203,11 @@ def test_the_experiment_imports_neither_rig_nor_rclpy():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def _private_network():
+    with open("/proc/net/dev") as f:
+        return {line.split(":")[0].strip() for line in f.readlines()[2:]} <= {"lo"}
+
+
 @pytest.mark.slow
 def test_dask_local_cluster_gives_identical_tables(tmp_path):
     distributed = pytest.importorskip("distributed", reason="Dask is an optional extra: pip install '.[cluster]'")
