@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
 
 from rig_interfaces.config import SessionConfig
+from rig_interfaces.contract import Condition
 
 PAPER_GROUPS: Tuple[str, ...] = ("random", "AIF-1", "DP-2", "DP-5", "DP-10", "DP-20", "CFL-1", "CFL-2", "CFL-3",
                                  "CFL-4", "CFL-8", "CFL-16", "CFL-32")
@@ -103,7 +104,7 @@ class SweepSpec:
     seeds: Tuple[int, ...]
     episodes: Optional[int] = 70
     minutes: Optional[float] = None
-    condition: str = "stimulus"
+    condition: str = Condition.STIMULUS.value
     tick_s: float = 0.06
     via: str = "in-process"
     preset: Optional[str] = None

@@ -39,7 +39,7 @@ def read_session_log(path: str) -> SessionLog:
         counts[rec.topic] = counts.get(rec.topic, 0) + 1
         if rec.topic == c.EVENT_TOPIC:
             events.append(event_record(rec.message))
-            if events[-1][0] == "end":
+            if events[-1][0] == c.EventName.END:
                 end_stats = events[-1][1]
         elif rec.topic == c.DIAGNOSTICS_TOPIC:
             diagnostics.append((stamp_ns(rec.message), dict(zip(rec.message.name, rec.message.position))))

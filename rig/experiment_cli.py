@@ -50,7 +50,7 @@ def add_parsers(sub) -> None:
     """Add `experiment` and `report` to rig's subparsers (and to its {a,b,...} metavar, if it lists them)."""
     from recorder.metrics import AGGREGATIONS, TIMINGS
     from experiment.spec import PRESETS, VIAS
-    from stim_encoder.encoding import CONDITIONS
+    from rig_interfaces.contract import CONDITIONS, Condition
 
     ex = sub.add_parser("experiment", help="run the paper's sweep of groups x seeds (cached, parallel)",
                         description=EXPERIMENT_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -65,7 +65,8 @@ def add_parsers(sub) -> None:
     length.add_argument("--episodes", type=_positive_int, default=None, help="episodes per session (default 70)")
     length.add_argument("--minutes", type=_positive_float, default=None,
                         help="simulated minutes per session instead of episodes (the rig's protocol, e.g. 20)")
-    ex.add_argument("--condition", default="stimulus", choices=CONDITIONS, help="the study's condition (default stimulus)")
+    ex.add_argument("--condition", default=Condition.STIMULUS.value, choices=CONDITIONS,
+                    help="the study's condition (default stimulus)")
     ex.add_argument("--jobs", type=_positive_int, default=None,
                     help=f"local worker processes (default all cores: {os.cpu_count()}); 1 = in this process")
     ex.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",

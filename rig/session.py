@@ -13,9 +13,9 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Optional
+from typing import NamedTuple, Optional
 
-from recorder.analysis import SessionLog, format_metrics, read_session_log
+from recorder.analysis import format_metrics, read_session_log
 from recorder.metrics import session_metrics
 from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
 from rig.loop import run_session
@@ -121,6 +121,15 @@ def _write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(data, indent=2, default=str, allow_nan=True) + "\n")
 
 
+class GraphOutcome(NamedTuple):
+    """What the experiment's runner interface asks of a session (as rig.loop.SessionResult has it)."""
+
+    episodes: list
+    diagnostics: list
+    ticks: int
+    refused_frames: int
+
+
 class GraphRunner:
     """Plays a sweep's sessions through the graph, one folder per session under `out_dir` (picklable, so the
     experiment package can call it like rig.loop.run_session without importing rig)."""
@@ -128,13 +137,12 @@ class GraphRunner:
     def __init__(self, out_dir: Path) -> None:
         self.out_dir = Path(out_dir)
 
-    def __call__(self, cfg: SessionConfig) -> SessionLog:
-        folder = self.out_dir / cfg.digest() / f"seed-{cfg.seed}"
+    def __call__(self, cfg: SessionConfig) -> GraphOutcome:
+        folder = self.out_dir / f"{cfg.agent}-{cfg.digest()}" / f"seed-{cfg.seed}"
         report = run_graph_session(cfg, folder, progress=False)
         if not report.get("complete"):
             raise RuntimeError(f"graph session incomplete: {report.get('status')} (logs in {folder / 'logs'})")
         log = read_session_log(str(folder / "session.mcap"))
         # the encoder node logs its refusals but the game's `end` event does not carry them: unknown here (-1)
-        log.ticks, log.refused_frames = int((log.end_stats or {}).get("ticks", 0)), -1
-        log.diagnostics = log.diagnostics_per_episode
-        return log
+        return GraphOutcome(log.episodes, log.diagnostics_per_episode, int((log.end_stats or {}).get("ticks", 0)),
+                            -1)

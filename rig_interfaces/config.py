@@ -17,7 +17,7 @@ cannot exist in one place and not the other. In the graph the configuration trav
     cap_minutes                   double  safety stop whatever happens (120)
     tick_s                        double  simulated seconds per engine step (0.06)
     envelope.<limit>              double  safety envelope: max_amplitude_mv, max_rate_hz, max_pulse_width_us
-    stimulus.<field>              double  the stimulation code (stim_encoder.encoding.StimulusCode)
+    stimulation.<field>           double  the stimulation code (stim_encoder.encoding.StimulusCode)
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ from stim_encoder.encoding import Condition, SafetyEnvelope, StimEncoder, Stimul
 
 AGENT_PREFIX = "agent."
 ENVELOPE_PREFIX = "envelope."
-STIMULUS_PREFIX = "stimulus."
+STIMULATION_PREFIX = "stimulation."
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class SessionConfig:
     cap_minutes: float = 120.0
     tick_s: float = DEFAULT_TICK_S
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
-    stimulus: StimulusCode = field(default_factory=StimulusCode)
+    stimulation: StimulusCode = field(default_factory=StimulusCode)
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -79,7 +79,7 @@ class SessionConfig:
     def from_dict(d: Mapping) -> "SessionConfig":
         d = dict(d)
         return SessionConfig(**dict(d, envelope=SafetyEnvelope(**d.get("envelope", {})),
-                                    stimulus=StimulusCode(**d.get("stimulus", {}))))
+                                    stimulation=StimulusCode(**d.get("stimulation", {}))))
 
     def digest(self) -> str:
         """A short hash of the whole configuration: equal digests, equal sessions."""
@@ -101,7 +101,7 @@ def to_parameters(cfg: SessionConfig, all_agent_params: bool = False) -> Dict[st
         "cap_minutes": float(cfg.cap_minutes), "tick_s": float(cfg.tick_s),
     }
     params.update({ENVELOPE_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.envelope).items()})
-    params.update({STIMULUS_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.stimulus).items()})
+    params.update({STIMULATION_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.stimulation).items()})
     agent = dict(agent_parameters(cfg.agent), **cfg.agent_params) if all_agent_params else cfg.agent_params
     params.update({AGENT_PREFIX + k: v for k, v in agent.items()})
     return params
@@ -114,21 +114,21 @@ def from_parameters(values: Mapping[str, object]) -> SessionConfig:
 
     return SessionConfig(
         seed=int(values.get("seed", 0)), agent=str(values.get("agent", "random")),
-        agent_params=section(AGENT_PREFIX), condition=str(values.get("condition", Condition.STIMULUS.value)),
+        agent_params=section(AGENT_PREFIX), condition=str(values.get("condition", Condition.STIMULUS)),
         episodes=int(values.get("episodes", 70)) or None, minutes=float(values.get("minutes", 0.0)) or None,
         cap_minutes=float(values.get("cap_minutes", 120.0)), tick_s=float(values.get("tick_s", DEFAULT_TICK_S)),
-        envelope=SafetyEnvelope(**section(ENVELOPE_PREFIX)), stimulus=StimulusCode(**section(STIMULUS_PREFIX)))
+        envelope=SafetyEnvelope(**section(ENVELOPE_PREFIX)), stimulation=StimulusCode(**section(STIMULATION_PREFIX)))
 
 
 # ------------------------------------------------------------------------------------------ the cores
 def build_game(cfg: SessionConfig) -> PongGame:
-    game = PongGame(tick_s=cfg.tick_s, miss_wait_s=cfg.stimulus.miss_wait_s(cfg.condition))
+    game = PongGame(tick_s=cfg.tick_s, miss_wait_s=cfg.stimulation.miss_wait_s(cfg.condition))
     game.reset(rng=session_streams(cfg.seed).game)
     return game
 
 
 def build_encoder(cfg: SessionConfig) -> StimEncoder:
-    encoder = StimEncoder(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s, code=cfg.stimulus)
+    encoder = StimEncoder(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s, code=cfg.stimulation)
     encoder.reset(rng=session_streams(cfg.seed).encoder)
     return encoder
 

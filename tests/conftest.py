@@ -23,3 +23,11 @@ def graph_ok():
     if not private_network() and os.environ.get("RIG_TEST_ANY_NETWORK") != "1":
         pytest.skip("graph tests need a private network namespace: run `make test` "
                     "(unshare -n with only loopback up)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that needs the graph (the graph_ok fixture) is a graph test, and slow: `make test-fast` skips it."""
+    for item in items:
+        if "graph_ok" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.graph)
+            item.add_marker(pytest.mark.slow)

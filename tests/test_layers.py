@@ -17,11 +17,12 @@ DEFINED_IN = {
     **{k.value: "stim_encoder/encoding.py" for k in c.FrameKind},
     **{k.value: "stim_encoder/encoding.py" for k in c.Condition},
     **{e.value: "rig_interfaces/contract.py" for e in c.EventName},
-    **{r.value: "rig_interfaces/contract.py" for r in c.NodeRole},
     **{s.value: "rig_interfaces/status.py" for s in Status},
 }
-# where the same word legitimately means something else (agent outcomes are the decoder's own vocabulary)
-ALSO_DEFINED = {"hit": {"agent_node/decoding.py"}, "miss": {"agent_node/decoding.py"}}
+# where the same word legitimately means something else: agent outcomes are the decoder's own vocabulary;
+# matplotlib's fmt="none". (Role names such as "agent" are ordinary words: see the node-name test below.)
+ALSO_DEFINED = {"hit": {"agent_node/decoding.py"}, "miss": {"agent_node/decoding.py"},
+                "none": {"experiment/figures.py"}}
 
 
 def string_constants(path: Path):
@@ -58,6 +59,15 @@ def test_import_contracts_hold():
     r = subprocess.run([str(lint), "--no-cache"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "broken" not in r.stdout.lower().replace("0 broken", "")
+
+
+def test_every_node_takes_its_name_from_the_contract_roles():
+    for node in ("pong_game_node/node.py", "stim_encoder/node.py", "agent_node/node.py", "recorder/node.py",
+                 "recorder/replay.py"):
+        tree = ast.parse((ROOT / node).read_text())
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+                 and n.func.attr == "__init__" and isinstance(n.func.value, ast.Call)]  # super().__init__(...)
+        assert len(calls) == 1 and ast.unparse(calls[0].args[0]).startswith("c.NodeRole."), node
 
 
 def test_every_node_adapter_stays_small():

@@ -54,7 +54,7 @@ def typed_agent_param(name: str, key: str, value) -> ParamValue:
     """`value` (text from the CLI, or a value) as the type of the parameter's default; a clear error else."""
     defaults = agent_parameters(name)
     if key not in defaults:
-        known = ", ".join(sorted(defaults)) or "none"
+        known = ", ".join(sorted(defaults)) or "(none)"
         raise ValueError(f"agent {name!r} has no parameter {key!r}; its parameters: {known}")
     kind = type(defaults[key])
     try:
