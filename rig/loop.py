@@ -15,6 +15,7 @@ from agent_node.agents import Agent
 from agent_node.player import AgentPlayer
 from pong_game_node.game import Action, Episode, Phase
 from rig_interfaces.config import SessionConfig, build_agent, build_encoder, build_game
+from stim_encoder.encoding import Frame
 
 __all__ = ["SessionConfig", "SessionResult", "run_session"]
 
@@ -31,9 +32,9 @@ class SessionResult:
 
 
 def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] = None,
-                agent: Optional[Agent] = None) -> SessionResult:
+                agent: Optional[Agent] = None, on_frame: Optional[Callable[[Frame], None]] = None) -> SessionResult:
     """Play one session. `agent` replaces the configured one (e.g. a wrapper that instruments it); it is reset
-    with the session's agent stream."""
+    with the session's agent stream. `on_frame` sees every frame delivered, in order."""
     game, encoder = build_game(cfg), build_encoder(cfg)
     player = AgentPlayer(build_agent(cfg, agent))
     length = cfg.length
@@ -44,6 +45,8 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
     while True:
         action = Action.STAY
         for frame in encoder.encode(state):
+            if on_frame:
+                on_frame(frame)
             answer = player.on_frame(frame)
             if answer is not None:
                 action = answer

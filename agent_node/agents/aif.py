@@ -3,17 +3,18 @@
     G(u) = sum over ALL modalities m of  D_KL[Q(o_m' | s, u) || C_m]  +  E_Q H[A_m]      (eq. EFE_CAI, T = 1)
     Q(u) = sigma(ln E - precision * G(u)),   u ~ Q(u)
 
-Only the current state's predicted next-state distribution is needed (one row of the factorised B), so a
-step costs O(304 + 3 x 8). The expected ambiguity is exactly 0 because A is the identity (each state
-produces one outcome with certainty); it is kept in the formula and computed generically in
-model.expected_free_energy, which the tests check against this fast path. The authors' code kept only the
+On the path that runs, `expected_free_energy(s)` is exactly these two terms: the risk from OneStepRisk
+(model.py: ball_risk + paddle_risk[u], from running sums kept as B and C learn, O(1) per step; the joint-C
+variant uses model.risk_at_state) plus the expected ambiguity, which is exactly 0 because A is the identity
+(each state produces one outcome with certainty) and is computed once with model.expected_ambiguity. The
+generic model.expected_free_energy over explicit A and C is checked against this path in the tests. The authors' code kept only the
 last modality's term (docs/authors_code.md, defect 1); here the terms are summed.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from agent_node.agents.model import OneStepRisk, risk_at_state, softmax3
+from agent_node.agents.model import MODALITY_SIZES, OneStepRisk, expected_ambiguity, risk_at_state, softmax3
 from agent_node.agents.model_agent import ModelBasedAgent
 
 
@@ -30,6 +31,9 @@ class AifAgent(ModelBasedAgent):
 
     def _init_model(self) -> None:
         super()._init_model()
+        # E_{Q(s'|u)} H[A_m] for A_m = identity is 0 whatever Q(s'|u) predicts: computed once, with the paper's
+        # own term (model.expected_ambiguity) on each modality's A, rather than per step
+        self.ambiguity = float(sum(expected_ambiguity(np.eye(n), np.full(n, 1.0 / n)) for n in MODALITY_SIZES))
         # the O(1) per-step path for per-modality C; the joint C uses the vectorised row (304 x 8)
         self._risk = OneStepRisk(self.B, self.prefs) if self.pref == "modality" else None
 
@@ -37,12 +41,11 @@ class AifAgent(ModelBasedAgent):
         if self._risk is not None:
             self._risk.on_update(s, u, s_next)
 
-    def expected_free_energy(self, s: int) -> np.ndarray:
-        ambiguity = 0.0  # E_{Q(s'|u)} H[P(o|s')] = 0 for A = identity (model.expected_ambiguity)
+    def expected_free_energy(self, s: int) -> list:
+        """G(u) = risk(u) + expected ambiguity(u) of [UP, DOWN, STAY] from state s (eq. EFE_CAI, T = 1)."""
         risk = self._risk(s) if self._risk is not None else risk_at_state(self.B, self.prefs, s).tolist()
-        return np.array(risk) + ambiguity
+        return [r + self.ambiguity for r in risk]
 
     def action_probabilities(self, s: int) -> np.ndarray:
-        ambiguity = 0.0  # as above
-        risk = self._risk(s) if self._risk is not None else risk_at_state(self.B, self.prefs, s).tolist()
-        return softmax3([r + ambiguity for r in risk], self.precision, self.log_E)
+        """Q(u) = sigma(ln E - precision G(u))."""
+        return softmax3(self.expected_free_energy(s), self.precision, self.log_E)

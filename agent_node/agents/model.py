@@ -196,8 +196,8 @@ class FactorisedB:
         self.paddle_n = np.zeros((N_ACTIONS, N_PADDLE_Y))
         self.version = 0  # bumps on every update: planners re-plan when it changed
         # Running sums S = sum_i (c_i + a_i) ln(c_i + a_i) per predictive distribution (a_i = prior / K):
-        # with Z = n + prior, the entropy is H = ln Z - S / Z and D_KL[q || C] = S / Z - ln Z - T / Z with
-        # T = sum_i (c_i + a_i) ln C_i, so one new count updates them in O(1) (see OneStepRisk).
+        # with Z = n + prior, the entropy is H = ln Z - S / Z and D_KL[q || C] = S / Z - ln Z - cross / Z with
+        # cross = sum_i (c_i + a_i) ln C_i, so one new count updates them in O(1) (see OneStepRisk).
         self._a = {k: self.prior / k for k in (N_BALL, N_BALL_X, N_BALL_Y, N_PADDLE_Y)}
         xlx = {k: a * math.log(a) for k, a in self._a.items()}
         self.S_ball = np.full(N_BALL, N_BALL * xlx[N_BALL])
@@ -310,10 +310,20 @@ class FactorisedB:
 
 
 class OneStepRisk:
-    """AIF-1's per-modality risk in O(1) per step: D_KL[Q(o_m'|s,u) || C_m] for the current state from the
-    running sums of FactorisedB (S) and the cross terms T = sum_i (c_i + a_i) ln C_i kept here. T is
-    rebuilt (a few mat-vecs) when C changes and updated by one addition per learned transition. Equal to
-    risk_at_state (tests); per-modality preferences only."""
+    """The risk term of the paper's one-step EFE, D_KL[Q(o_m'|s,u) || C_m] summed over the modalities m, in
+    O(1) per step (per-modality C only; equal to risk_at_state, tests).
+
+    For one predictive distribution with Dirichlet counts c_i + a_i (total Z = n + prior), q_i = (c_i + a_i) / Z:
+
+        D_KL[q || C] = sum_i q_i ln q_i - sum_i q_i ln C_i = (self_sum - cross_sum) / Z - ln Z
+
+    self_sum  = sum_i (c_i + a_i) ln(c_i + a_i)   kept by FactorisedB (S_ball_x, S_ball_y, S_paddle): it is
+                                                  -Z H(q) - Z ln Z, the negative entropy part of the risk
+    cross_sum = sum_i (c_i + a_i) ln C_i          kept here (cross_x, cross_y, cross_p): Z E_q[ln C], the
+                                                  expected log preference; rebuilt (a few mat-vecs) when C
+                                                  changes, one addition per learned transition otherwise
+    The ball's two modalities do not depend on the action (ball_risk); the paddle's does (paddle_risk[u]).
+    """
 
     def __init__(self, B: FactorisedB, prefs: "Preferences") -> None:
         self.B, self.prefs = B, prefs
@@ -322,9 +332,9 @@ class OneStepRisk:
     def refresh(self) -> None:
         B, (lx, ly, lp) = self.B, self.prefs.log_C
         self._lx, self._ly, self._lp = lx.tolist(), ly.tolist(), lp.tolist()
-        self.T_x = B.ball_x @ lx + B._a[N_BALL_X] * float(np.sum(lx))
-        self.T_y = B.ball_y @ ly + B._a[N_BALL_Y] * float(np.sum(ly))
-        self.T_p = B.paddle @ lp + B._a[N_PADDLE_Y] * float(np.sum(lp))
+        self.cross_x = B.ball_x @ lx + B._a[N_BALL_X] * float(np.sum(lx))
+        self.cross_y = B.ball_y @ ly + B._a[N_BALL_Y] * float(np.sum(ly))
+        self.cross_p = B.paddle @ lp + B._a[N_PADDLE_Y] * float(np.sum(lp))
         self._version = self.prefs.version
         self._b_version = B.version
 
@@ -336,9 +346,9 @@ class OneStepRisk:
         self._b_version = self.B.version
         b, p = divmod(s, N_PADDLE_Y)
         b2, p2 = divmod(s_next, N_PADDLE_Y)
-        self.T_x[b] += self._lx[b2 // N_BALL_Y]
-        self.T_y[b] += self._ly[b2 % N_BALL_Y]
-        self.T_p[u, p] += self._lp[p2]
+        self.cross_x[b] += self._lx[b2 // N_BALL_Y]
+        self.cross_y[b] += self._ly[b2 % N_BALL_Y]
+        self.cross_p[u, p] += self._lp[p2]
 
     def all_states(self) -> np.ndarray:
         """K[u, s] for every action and joint state, (3, 2432), from the same sums (= risk_all_states)."""
@@ -346,26 +356,26 @@ class OneStepRisk:
             self.refresh()
         B = self.B
         z = B.ball_n + B.prior
-        kb = (B.S_ball_x + B.S_ball_y - self.T_x - self.T_y) / z - 2.0 * np.log(z)  # (304,)
+        kb = (B.S_ball_x + B.S_ball_y - self.cross_x - self.cross_y) / z - 2.0 * np.log(z)  # (304,)
         zp = B.paddle_n + B.prior
-        kp = (B.S_paddle - self.T_p) / zp - np.log(zp)  # (3, 8)
+        kp = (B.S_paddle - self.cross_p) / zp - np.log(zp)  # (3, 8)
         return (kb[None, :, None] + kp[:, None, :]).reshape(N_ACTIONS, N_STATES)
 
     def __call__(self, s: int):
-        """[G_risk(UP), G_risk(DOWN), G_risk(STAY)] as Python floats."""
+        """Risk of [UP, DOWN, STAY] from joint state s, as Python floats: ball_risk + paddle_risk[u]."""
         if self._version != self.prefs.version or self._b_version != self.B.version:
             self.refresh()
         B = self.B
         b, p = divmod(s, N_PADDLE_Y)
         z = float(B.ball_n[b]) + B.prior
         lz = math.log(z)
-        k_ball = (float(B.S_ball_x[b]) + float(B.S_ball_y[b]) - float(self.T_x[b]) - float(self.T_y[b])) / z \
-            - 2.0 * lz
-        out = []
+        ball_risk = (float(B.S_ball_x[b]) + float(B.S_ball_y[b]) - float(self.cross_x[b])
+                     - float(self.cross_y[b])) / z - 2.0 * lz  # ball-x + ball-y: the same for every action
+        paddle_risk = []
         for u in range(N_ACTIONS):
             zp = float(B.paddle_n[u, p]) + B.prior
-            out.append(k_ball + (float(B.S_paddle[u, p]) - float(self.T_p[u, p])) / zp - math.log(zp))
-        return out
+            paddle_risk.append((float(B.S_paddle[u, p]) - float(self.cross_p[u, p])) / zp - math.log(zp))
+        return [ball_risk + r for r in paddle_risk]
 
 
 def softmax3(g, precision: float, log_e=(0.0, 0.0, 0.0)):
