@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Optional, Sequence
 
 from pong_game_node.game import Episode
+from agent_node.agents.model import nte
 from recorder.metrics import start_minutes
 
 
@@ -76,8 +77,7 @@ def plot_agent_diagnostics(diagnostics: Sequence[dict], episodes: Sequence[Episo
     if te:
         ax = next(ax_iter)
         for k, values in te.items():
-            peak = max(v for v in values if v == v)
-            ax.plot(minutes, [v / peak if peak else math.nan for v in values], marker=".",
+            ax.plot(minutes, nte(values), marker=".",
                     label=f"NTE({k.upper()})")
         ax.set_xlabel(f"rally start (min, {timing} time)")
         ax.set_ylabel("normalised total entropy")
