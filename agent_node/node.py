@@ -10,18 +10,19 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from agent_node.decoding import DecodeError
-from agent_node.player import AgentPlayer
+from agent_node.player import AgentPlayer, RefusedFrame
 from rig_interfaces import contract as c
 from rig_interfaces.config import build_agent
 from rig_interfaces.qos import rig_qos
 from rig_interfaces.runtime import counted_warning, declare_session_config, drain, spin_node, status_pipe
+from rig_interfaces.status import Status
 
 
 class AgentNode(Node):
     def __init__(self) -> None:
         super().__init__(c.NodeRole.AGENT.value)
         self.cfg = declare_session_config(self)
-        self.player = AgentPlayer(build_agent(self.cfg))
+        self.player = AgentPlayer(build_agent(self.cfg), self.cfg.envelope)
         self.sim_clock = c.SimClock(self.cfg.tick_s)
         self.finished = Future()  # never completes: the orchestrator stops this node
         self.bad_input = {}
@@ -34,6 +35,9 @@ class AgentNode(Node):
     def on_frame(self, msg) -> None:
         try:
             action = self.player.on_frame(c.frame_from_msg(msg, self.sim_clock))
+        except RefusedFrame as exc:
+            counted_warning(self, self.bad_input, "refused_frames", f"refused a stimulation frame: {exc}")
+            return
         except (c.MalformedMessage, DecodeError) as exc:
             counted_warning(self, self.bad_input, "malformed_frames", f"ignored stimulation frame: {exc}")
             return
@@ -42,6 +46,7 @@ class AgentNode(Node):
             self.diag_pub.publish(c.diagnostics_to_msg(self.player.agent.diagnostics(), msg.header.stamp))
 
     def close(self) -> None:
+        self.status.send(Status.DONE, bad_input=self.bad_input)
         drain((self.cmd_pub, self.diag_pub))
         self.get_logger().info(f"agent done; bad input {self.bad_input}")
 

@@ -1,5 +1,6 @@
 """The agent's per-frame rule, once: what the agent node and the in-process loop both do with a frame.
 
+    any frame over the safety envelope            -> refused (RefusedFrame): never decoded, learnt from or answered
     feedback frame (predictable / unpredictable)  -> agent.learn(outcome), no answer
                                                      (the pulses of one miss sequence are one miss: FeedbackGate)
     sensory or empty ('none') frame               -> agent.act(observation) -> the answer to send
@@ -13,19 +14,29 @@ from typing import Optional
 from agent_node.agents import Agent
 from agent_node.decoding import FeedbackGate, decode
 from pong_game_node.game import Action
-from stim_encoder.encoding import Frame
+from stim_encoder.encoding import Frame, SafetyEnvelope
+
+
+class RefusedFrame(ValueError):
+    """A frame outside the safety envelope: whoever sent it, it is not delivered."""
 
 
 class AgentPlayer:
-    """An agent behind the rig's stimulation: decodes each frame, learns from feedback, answers sensory frames."""
+    """An agent behind the rig's stimulation: checks each frame against the safety envelope (wherever
+    stimulation is delivered, it is checked: the encoder's own output already was), decodes it, learns from
+    feedback, answers sensory frames."""
 
-    def __init__(self, agent: Agent) -> None:
+    def __init__(self, agent: Agent, envelope: SafetyEnvelope = SafetyEnvelope()) -> None:
         self.agent = agent
+        self.envelope = envelope
         self.gate = FeedbackGate()
 
     def on_frame(self, frame: Frame) -> Optional[Action]:
-        """The action that answers this frame, or None for feedback. Raises DecodeError for a frame no encoder
-        of this rig could have produced (the caller counts it)."""
+        """The action that answers this frame, or None for feedback. Raises RefusedFrame for a frame over the
+        envelope and DecodeError for one no encoder of this rig could have produced (the caller counts both)."""
+        reason = self.envelope.violation(frame)
+        if reason is not None:
+            raise RefusedFrame(reason)
         decoded = decode(frame)
         outcome = self.gate.outcome(decoded)
         if outcome is not None:

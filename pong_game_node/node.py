@@ -118,6 +118,7 @@ class PongGameNode(Node):
 
     def close(self) -> None:
         """On completion and on Ctrl-C alike: the table of the rallies completed so far, then a clean exit."""
+        self.status.send(Status.DONE, bad_input=self.malformed)
         if self.params["episodes_csv"]:
             write_episodes_csv(self.params["episodes_csv"], self.clockwork.game.episodes)
         drain((self.state_pub, self.event_pub, self.clock_pub))

@@ -1,8 +1,12 @@
 """recorder: every rig topic, raw CDR, into one MCAP file per session.
 
 Flushes a chunk at least once per simulated minute (driven by /clock) and on shutdown, so a SIGKILLed recorder
-leaves a file that reads back up to its last chunk. Ends by itself shortly after the game's `end` event.
-Started by the orchestrator it also stores the session's configuration in the file (`record_config`).
+leaves a file that reads back up to its last chunk. The recorder keeps the bytes of every message, decodable
+or not; it decodes only /clock (for the flush cadence), and a /clock it cannot decode is counted, not fatal.
+Nothing sent on a topic stops it: in a session the orchestrator stops it (SIGINT) once the game is over and
+the recorder's `recorded` status shows it has caught up; `rig record --until-end` (`stop_on_end`) stops it
+after an `end` event instead, for recording a replay. Started by the orchestrator it also stores the
+session's configuration in the file (`record_config`).
 """
 from __future__ import annotations
 
@@ -10,13 +14,15 @@ import json
 import time
 
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
 from recorder.mcap_io import McapRos2Writer
 from rig_interfaces import contract as c
 from rig_interfaces.qos import rig_qos, rosbag2_qos_yaml
-from rig_interfaces.runtime import declare_session_config, spin_node, status_pipe
+from rig_interfaces.runtime import counted_warning, declare_session_config, spin_node, status_pipe
+from rig_interfaces.status import Status
 
 
 class RecorderNode(Node):
@@ -25,38 +31,58 @@ class RecorderNode(Node):
         self.cfg = declare_session_config(self)
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ("path", "session.mcap"), ("record_config", False), ("flush_every_sim_s", 60.0),
-            ("end_grace_s", 0.5))}
+            ("stop_on_end", False), ("end_grace_s", 0.5), ("agent_name", c.NodeRole.AGENT.value))}
         self.params = p
         metadata = {k: json.dumps(v) for k, v in self.cfg.to_dict().items()} if p["record_config"] else None
         self.writer = McapRos2Writer(p["path"], metadata=metadata)
         self.finished = Future()
+        self.bad_input = {}
+        self.foreign = set()
+        self.last_tick = 0
+        self.tick_ns = c.SimClock(self.cfg.tick_s).tick_ns
+        self._flushed_at = time.monotonic()
         self._next_flush_ns = int(p["flush_every_sim_s"] * 1e9)
         self._clock_type = c.import_type(c.CLOCK_TOPIC)
-        self._event_type = c.import_type(c.EVENT_TOPIC)
-        qos = rig_qos()
+        offered = rig_qos()
+        taken = rig_qos()
+        taken.history = HistoryPolicy.KEEP_ALL  # a reader that keeps every sample: a burst is never dropped here
         for topic, (type_name, _) in c.TOPIC_TYPES.items():
-            self.writer.add_channel(topic, type_name, rosbag2_qos_yaml(qos))
-            self.create_subscription(c.import_type(topic), topic, self._callback_for(topic), qos, raw=True)
+            self.writer.add_channel(topic, type_name, rosbag2_qos_yaml(offered))
+            self.create_subscription(c.import_type(topic), topic, self._callback_for(topic), taken, raw=True)
         self.end_timer = None
         self.status = status_pipe(self, self.cfg)
+        self.create_timer(0.2, self.on_timer)
 
     def _callback_for(self, topic: str):
         def on_message(data: bytes) -> None:
             self.writer.write(topic, data, time.time_ns())
             if topic == c.CLOCK_TOPIC:
                 self.on_clock(data)
-            elif topic == c.EVENT_TOPIC:
+            elif topic == c.EVENT_TOPIC and self.params["stop_on_end"]:
                 self.on_event(data)
         return on_message
 
     def on_clock(self, data: bytes) -> None:
-        stamp = deserialize_message(data, self._clock_type).clock
-        if stamp.sec * 1_000_000_000 + stamp.nanosec >= self._next_flush_ns:
+        try:
+            stamp = deserialize_message(data, self._clock_type).clock
+        except Exception as exc:  # garbage on /clock: recorded as is, counted, never fatal
+            counted_warning(self, self.bad_input, "undecodable_clock", f"kept undecodable /clock bytes ({exc})")
+            return
+        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        self.last_tick = max(self.last_tick, ns // self.tick_ns)
+        # once per simulated minute, and at least every 10 s of wall time (a /clock from elsewhere cannot
+        # postpone the flush that keeps a killed recorder's file readable)
+        if ns >= self._next_flush_ns or time.monotonic() - self._flushed_at > 10.0:
             self.writer.flush()
-            self._next_flush_ns += int(self.params["flush_every_sim_s"] * 1e9)
+            self._flushed_at = time.monotonic()
+            period = int(self.params["flush_every_sim_s"] * 1e9)
+            self._next_flush_ns = (ns // period + 1) * period
 
     def on_event(self, data: bytes) -> None:
-        name = deserialize_message(data, self._event_type).header.frame_id
+        try:
+            name = deserialize_message(data, c.import_type(c.EVENT_TOPIC)).header.frame_id
+        except Exception:
+            return
         if name == c.EventName.END and self.end_timer is None:
             self.end_timer = self.create_timer(self.params["end_grace_s"], self.on_end_grace)
 
@@ -65,9 +91,30 @@ class RecorderNode(Node):
         if not self.finished.done():
             self.finished.set_result(True)
 
+    def report(self) -> None:
+        self.status.send(Status.RECORDED, messages=sum(self.writer.counts.values()), tick=int(self.last_tick))
+
+    def on_timer(self) -> None:
+        self.report()
+        self.look_for_foreign_publishers()
+
+    def look_for_foreign_publishers(self) -> None:
+        """Who publishes on each rig topic (the ROS graph: node names, one entry per publisher endpoint); any
+        publisher that is not the session's own is named, once, to the orchestrator and in the log."""
+        for topic in c.TOPIC_TYPES:
+            endpoints = [(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(topic)]
+            for name in c.foreign_publishers(topic, endpoints, self.params["agent_name"]):
+                if (name, topic) not in self.foreign:
+                    self.foreign.add((name, topic))
+                    self.bad_input[f"foreign publisher {name} on {topic}"] = 1
+                    self.get_logger().warning(f"foreign publisher {name} on {topic}: the session is contaminated")
+                    self.status.send(Status.FOREIGN, foreign=(name, topic))
+
     def close(self) -> None:
+        self.status.send(Status.DONE, bad_input=self.bad_input)
         self.writer.close()
-        self.get_logger().info(f"wrote {self.params['path']}: {self.writer.counts}")
+        self.report()
+        self.get_logger().info(f"wrote {self.params['path']}: {self.writer.counts}; bad input {self.bad_input}")
 
 
 def main(args=None) -> int:

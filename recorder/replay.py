@@ -11,12 +11,13 @@ import time
 from typing import Iterator, List, NamedTuple, Optional
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
 from recorder.mcap_io import file_is_complete
 from rig_interfaces import contract as c
 from rig_interfaces.qos import rig_qos
-from rig_interfaces.runtime import drain, spin_node
+from rig_interfaces.runtime import counted_warning, declare_session_config, drain, spin_node
 
 
 class RawRecord(NamedTuple):
@@ -50,8 +51,18 @@ def ros_type(schema_name: str):
 
 
 class ReplayNode(Node):
+    """Publishes a log back. Every /stim/frame is checked against the safety envelope (the session
+    configuration's `envelope.*`, the rig's maxima by default) before it goes out: a frame over a limit, or one
+    that does not decode, is refused and counted, never delivered. Every ACK_EVERY messages it waits until
+    the subscribers have acknowledged what was sent, so a fast replay never overruns a publisher's history."""
+
+    ACK_EVERY = 100
+
     def __init__(self) -> None:
         super().__init__(c.NodeRole.REPLAY.value)
+        self.cfg = declare_session_config(self)
+        self.sim_clock = c.SimClock(self.cfg.tick_s)
+        self.refused = {}
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ("path", "session.mcap"), ("rate", 1.0), ("wait_s", 10.0), ("min_subscribers", 1))}
         if p["rate"] < 0:
@@ -88,10 +99,26 @@ class ReplayNode(Node):
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+            reason = self.refusal(rec)
+            if reason is not None:
+                counted_warning(self, self.refused, "refused_frames", f"refused a logged frame: {reason}")
+                continue
             self.pubs[rec.topic].publish(rec.data)
             self.published += 1
-        self.get_logger().info(f"replayed {self.published} messages")
+            if self.published % self.ACK_EVERY == 0:
+                drain(self.pubs.values(), timeout_s=5.0)
+        self.get_logger().info(f"replayed {self.published} messages; refused {self.refused}")
         self.finished.set_result(True)
+
+    def refusal(self, rec) -> Optional[str]:
+        """Why a record must not be delivered (a stimulation frame over the envelope, or malformed), or None."""
+        if rec.topic != c.FRAME_TOPIC:
+            return None
+        try:
+            frame = c.frame_from_msg(deserialize_message(rec.data, c.import_type(c.FRAME_TOPIC)), self.sim_clock)
+        except Exception as exc:  # undecodable bytes or a frame that breaks the contract
+            return f"not a valid frame ({type(exc).__name__}: {exc})"
+        return self.cfg.envelope.violation(frame)
 
     def close(self) -> None:
         drain(self.pubs.values(), timeout_s=2.0)

@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--domain-id", type=non_negative_int, default=None,
                      help="ROS_DOMAIN_ID to use (default: a free one, locked for the run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--strict", action="store_true",
+                     help="stop the session at the first foreign publisher on a rig topic (otherwise it runs on "
+                          "and is reported CONTAMINATED, exit code 3)")
 
     an = sub.add_parser("analyze", help="rebuild the episode table and metrics from a session's MCAP",
                         description="Read session.mcap alone (finished or cut off), rebuild the per-rally "
@@ -95,12 +98,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ROS_DOMAIN_ID of the graph to publish into (default: a free one, printed)")
     rp.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers (default 10)")
 
-    rc = sub.add_parser("record", help="record every rig topic of a live graph to MCAP (until its 'end' event)",
+    rc = sub.add_parser("record", help="record every rig topic of a live graph to MCAP (until Ctrl-C)",
                         description="Start the recorder node alone on loopback-only DDS, e.g. to capture a "
-                                    "bridge's session or a `rig replay`. Stops after the game's 'end' event, or on "
-                                    "Ctrl-C.")
+                                    "bridge's session or a `rig replay`. Stops on Ctrl-C, or with --until-end "
+                                    "shortly after an `end` event on /pong/event.")
     rc.add_argument("--out", type=Path, required=True, help="MCAP file to write")
     rc.add_argument("--domain-id", type=non_negative_int, required=True, help="ROS_DOMAIN_ID of the graph")
+    rc.add_argument("--until-end", action="store_true",
+                    help="stop 0.5 s after the first `end` event (e.g. at the end of a replayed session); any "
+                         "participant can send one, so a live session's recorder never uses this")
 
     sub.add_parser("info", help="versions, topics, agents, conditions and the DDS settings")
     from rig.experiment_cli import add_parsers as add_experiment_parsers
@@ -111,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_run(args) -> int:
     from agent_node.agents import typed_agent_param
-    from rig.session import run_graph_session, run_inprocess_session, summary_text
+    from rig.session import exit_code, run_graph_session, run_inprocess_session, summary_text
     from rig_interfaces.config import SessionConfig
     from stim_encoder.encoding import SafetyEnvelope
 
@@ -139,9 +145,9 @@ def cmd_run(args) -> int:
     else:
         report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
                                    progress=False if args.no_progress else None, domain_id=args.domain_id,
-                                   lockstep_timeout_s=args.lockstep_timeout)
+                                   lockstep_timeout_s=args.lockstep_timeout, strict=args.strict)
     print(summary_text(report, out))
-    return 0 if report["complete"] else 2
+    return exit_code(report)
 
 
 def cmd_analyze(args) -> int:
@@ -207,7 +213,8 @@ def cmd_replay(args) -> int:
 
 def cmd_record(args) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    return _run_node("recorder.node", {"path": str(args.out.resolve()), "record_config": False}, args.domain_id,
+    return _run_node("recorder.node", {"path": str(args.out.resolve()), "record_config": False,
+                                       "stop_on_end": bool(args.until_end)}, args.domain_id,
                      f"recording to {args.out}")
 
 

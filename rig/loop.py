@@ -36,7 +36,7 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
     """Play one session. `agent` replaces the configured one (e.g. a wrapper that instruments it); it is reset
     with the session's agent stream. `on_frame` sees every frame delivered, in order."""
     game, encoder = build_game(cfg), build_encoder(cfg)
-    player = AgentPlayer(build_agent(cfg, agent))
+    player = AgentPlayer(build_agent(cfg, agent), cfg.envelope)
     length = cfg.length
     per_episode: List[Dict[str, float]] = []
     last_diag: Dict[str, float] = {}

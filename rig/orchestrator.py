@@ -4,8 +4,9 @@ Every node gets the whole session configuration as typed ROS parameters and a pi
 (rig_interfaces.status): it reports `ready` with the digest of the configuration it rebuilt (a node whose digest
 differs stops the session), and the game reports `started`, `progress` and `over`, so nothing here depends on
 the wording of a log line. Start order: recorder, encoder, agent, then the game, which waits until every
-role is filled. On completion the recorder closes its file by itself after the game's `end` event; then the encoder and agent are
-stopped with SIGINT. A node that dies before the game is done marks the session incomplete: the others are
+role is filled. On completion the game stops, the recorder is given until its `recorded` status has caught up
+with the game's last tick and gone quiet, then the agent, the encoder and the recorder are stopped with SIGINT
+(nothing sent on a topic can stop a node). A node that dies before the game is done marks the session incomplete: the others are
 stopped with SIGINT (the recorder then closes its file properly) and the report says who died and how.
 Ctrl-C does the same with the reason 'interrupted'. Children run in their own process group, so a terminal's
 Ctrl-C reaches only the orchestrator, which then shuts them down in order.
@@ -44,6 +45,16 @@ class GraphResult:
     domain_id: int
     logs: Dict[str, Path] = field(default_factory=dict)
     bad_status_lines: int = 0
+    foreign: List[str] = field(default_factory=list)  # "publisher on topic", as the recorder saw them
+    bad_input: Dict[str, Dict[str, int]] = field(default_factory=dict)  # node -> reason -> refused inputs
+
+    @property
+    def contaminated(self) -> bool:
+        """Anyone but the session's own nodes published on a rig topic, or a node had to refuse input that
+        no node of the session sends (the encoder refusing its own frames under a lowered envelope is not)."""
+        own = {(c.NodeRole.ENCODER.value, "refused_frames")}
+        return bool(self.foreign) or any(n for node, reasons in self.bad_input.items()
+                                         for reason, n in reasons.items() if (node, reason) not in own)
 
 
 def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeout_s: float) -> Dict[str, dict]:
@@ -88,7 +99,7 @@ class _Child:
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True, pass_fds=(write_fd,))
         os.close(write_fd)
-        self.statuses: List = []
+        self._latest: Dict[Status, object] = {}  # the latest report of each kind (memory stays flat)
         self.bad_lines = 0
         self.thread = threading.Thread(target=self._read_status, args=(read_fd, on_status), daemon=True)
         self.thread.start()
@@ -101,12 +112,15 @@ class _Child:
                 except StatusError:
                     self.bad_lines += 1
                     continue
-                self.statuses.append(report)
+                self._latest[report.status] = report
                 if on_status:
                     on_status(self, report)
 
     def has(self, status: Status) -> bool:
-        return any(r.status == status for r in self.statuses)
+        return self.latest(status) is not None
+
+    def latest(self, status: Status):
+        return self._latest.get(status)
 
     def signal(self, sig: int) -> None:
         if self.proc.poll() is None:
@@ -130,11 +144,11 @@ class _Child:
 
 def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_id: Optional[int] = None,
               progress: Optional[bool] = None, lockstep_timeout_s: float = 10.0, startup_timeout_s: float = 30.0,
-              dds_profile: Path = PROFILE, on_started=None, on_progress=None) -> GraphResult:
+              dds_profile: Path = PROFILE, on_started=None, on_progress=None, strict: bool = False) -> GraphResult:
     """Play one session through the graph and return how it ended. Outputs land in out_dir.
 
     on_started(pids by node name) is called once all processes are started; on_progress(rallies done) after
-    each completed rally (from a status-reading thread)."""
+    each completed rally (from a status-reading thread). strict: stop at the first foreign publisher."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "logs").mkdir(exist_ok=True)
     params = node_parameters(cfg, out_dir, mode, lockstep_timeout_s)
@@ -146,10 +160,13 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
         bar = ProgressBar(total, label=f"{cfg.agent} seed {cfg.seed}",
                           unit="rallies" if cfg.episodes else "ticks", enabled=progress)
         mismatched: List[str] = []
+        foreign: List[str] = []
 
         def on_status(child: _Child, report) -> None:
             if report.status == Status.READY and report.config != digest:
                 mismatched.append(child.name)
+            elif report.status == Status.FOREIGN:
+                foreign.append(f"{report.foreign[0]} on {report.foreign[1]}")
             elif report.status == Status.PROGRESS:
                 bar.update(report.counters["episodes"] if cfg.episodes else report.counters["tick"])
                 if on_progress:
@@ -166,12 +183,13 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
             game = children[c.NodeRole.GAME.value]
             while True:
                 over = game.has(Status.OVER)
-                # after the game's `end` the recorder closes its file and exits by design: not a death
-                dead = [n for n, ch in children.items() if n != game.name and ch.proc.poll() is not None
-                        and not (n == c.NodeRole.RECORDER.value and over and ch.proc.returncode == 0)]
+                dead = [n for n, ch in children.items() if n != game.name and ch.proc.poll() is not None]
                 if mismatched:
                     reason = (f"{', '.join(mismatched)} rebuilt a different session configuration from its "
                               f"parameters (see {out_dir / 'logs'})")
+                    break
+                if strict and foreign:
+                    reason = f"--strict: a foreign publisher joined the session ({foreign[0]})"
                     break
                 if game.proc.poll() is not None:
                     if game.proc.returncode == 0 and over:
@@ -192,23 +210,36 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
         finally:
             codes = _shut_down(children, complete)
             bar.close()
+    done = {n: ch.latest(Status.DONE) for n, ch in children.items()}
     return GraphResult(out_dir, complete, reason, codes, time.monotonic() - started, lease.domain_id,
                        {n: ch.log_path for n, ch in children.items()},
-                       sum(ch.bad_lines for ch in children.values()))
+                       sum(ch.bad_lines for ch in children.values()), sorted(set(foreign)),
+                       {n: dict(r.bad_input) for n, r in done.items() if r is not None and r.bad_input})
 
 
 def _shut_down(children: Dict[str, _Child], complete: bool) -> Dict[str, Optional[int]]:
-    """Game first, then (after a completed session) let the recorder finish on its own, then the rest."""
+    """Game first; after a completed session, let the recorder catch up; then agent, encoder, recorder."""
     codes: Dict[str, Optional[int]] = {}
-    game, rec = c.NodeRole.GAME.value, c.NodeRole.RECORDER.value
-    if game in children:
-        codes[game] = children[game].stop(10)
-    if rec in children and complete:
-        try:
-            children[rec].proc.wait(15)  # it closes the file by itself shortly after the `end` event
-        except subprocess.TimeoutExpired:
-            pass
+    game, rec = children.get(c.NodeRole.GAME.value), children.get(c.NodeRole.RECORDER.value)
+    if game is not None:
+        codes[game.name] = game.stop(10)
+    if rec is not None and complete:
+        _wait_until_recorded(rec, game.latest(Status.OVER).counters["tick"])
     for role in (c.NodeRole.AGENT, c.NodeRole.ENCODER, c.NodeRole.RECORDER):
         if role.value in children:
             codes[role.value] = children[role.value].stop(10)
     return codes
+
+
+def _wait_until_recorded(rec: _Child, last_tick: int, quiet_s: float = 0.4, timeout_s: float = 15.0) -> None:
+    """Until the recorder has seen the game's last tick and its message count has not moved for quiet_s (the
+    `end` event and the last answers arrive just after the last state), or timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    seen, since = -1, time.monotonic()
+    while time.monotonic() < deadline and rec.proc.poll() is None:
+        report = rec.latest(Status.RECORDED)
+        if report is not None and report.counters["messages"] != seen:
+            seen, since = report.counters["messages"], time.monotonic()
+        if report is not None and report.counters["tick"] >= last_tick and time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.05)

@@ -29,19 +29,21 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
     result = run_graph(cfg, out_dir, mode=mode, domain_id=domain_id, progress=progress, **kw)
     report = {"config": cfg.to_dict(), "mode": mode, "via": "graph", "complete": result.complete,
               "status": result.reason, "exit_codes": result.exit_codes, "wall_s": round(result.wall_s, 3),
-              "ros_domain_id": result.domain_id, "bad_status_lines": result.bad_status_lines}
+              "ros_domain_id": result.domain_id, "bad_status_lines": result.bad_status_lines,
+              "contaminated": result.contaminated, "foreign_publishers": result.foreign,
+              "bad_input": result.bad_input}
     mcap_path = out_dir / "session.mcap"
     if not mcap_path.exists():
         report["complete"] = False
         report["status"] += "; no session.mcap was written"
-        _write_json(out_dir / "metrics.json", report)
+        _write_report(out_dir, report)
         return report
     try:
         log = read_session_log(str(mcap_path))
     except Exception as exc:  # e.g. a recorder killed before its first chunk: say so, keep the file
         report["complete"] = False
         report["status"] += f"; session.mcap is unreadable ({type(exc).__name__}: {exc})"
-        _write_json(out_dir / "metrics.json", report)
+        _write_report(out_dir, report)
         return report
     episodes = log.episodes
     write_episodes_csv(str(out_dir / "episodes.csv"), episodes)
@@ -66,7 +68,7 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
                            title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (graph, {mode})")
         plot_agent_diagnostics(log.diagnostics_per_episode, episodes, str(out_dir / "agent_diagnostics.png"),
                                title=f"{cfg.agent} {cfg.agent_params or ''}, seed {cfg.seed}: from the log")
-    _write_json(out_dir / "metrics.json", report)
+    _write_report(out_dir, report)
     return report
 
 
@@ -84,7 +86,7 @@ def run_inprocess_session(cfg: SessionConfig, out_dir: Path) -> dict:
     if result.episodes:
         plot_rally_lengths(result.episodes, str(out_dir / "rally_length.png"),
                            title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (in-process)")
-    _write_json(out_dir / "metrics.json", report)
+    _write_report(out_dir, report)
     return report
 
 
@@ -92,7 +94,7 @@ def summary_text(report: dict, out_dir: Path) -> str:
     cfg = report["config"]
     lines = [f"session: agent={cfg['agent']} {cfg['agent_params'] or ''} seed={cfg['seed']} "
              f"condition={cfg['condition']} via={report['via']} mode={report['mode']}",
-             f"status:  {'COMPLETE' if report['complete'] else 'INCOMPLETE'} - {report['status']}"]
+             f"status:  {session_status(report)} - {report['status']}"]
     m = report.get("metrics")
     if m:
         lines.append(f"rallies: {m['episodes']}  hits: {m['total_hits']}  simulated: {m['session_minutes']:.1f} min"
@@ -104,6 +106,11 @@ def summary_text(report: dict, out_dir: Path) -> str:
     if report.get("capped") or (report.get("game_end_statistics") or {}).get("capped"):
         lines.append(f"NOTE: stopped at the {cfg['cap_minutes']:g}-minute safety cap before the protocol's end "
                      f"(an agent that never misses a near-flat serve); the open rally is not in the table")
+    if report.get("foreign_publishers"):
+        lines.append("foreign publishers: " + "; ".join(report["foreign_publishers"]))
+    if report.get("bad_input"):
+        lines.append("refused input: " + "; ".join(f"{node}: " + ", ".join(f"{k}={v}" for k, v in r.items())
+                                                  for node, r in report["bad_input"].items()))
     if report.get("refused_frames"):
         lines.append(f"safety envelope refused {report['refused_frames']} frames")
     stats = report.get("game_end_statistics") or {}
@@ -115,6 +122,23 @@ def summary_text(report: dict, out_dir: Path) -> str:
     lines.append(f"outputs: {out_dir}/ (" + ", ".join(
         p.name for p in sorted(out_dir.iterdir()) if p.is_file()) + ")")
     return "\n".join(lines)
+
+
+def session_status(report: dict) -> str:
+    """COMPLETE only for a finished session that nothing outside it touched; CONTAMINATED if anything did."""
+    if report.get("contaminated"):
+        return "CONTAMINATED"
+    return "COMPLETE" if report["complete"] else "INCOMPLETE"
+
+
+def exit_code(report: dict) -> int:
+    """0 complete and clean, 2 incomplete, 3 contaminated (foreign publishers or input no session node sends)."""
+    return {"COMPLETE": 0, "INCOMPLETE": 2, "CONTAMINATED": 3}[session_status(report)]
+
+
+def _write_report(out_dir: Path, report: dict) -> None:
+    report["verdict"] = session_status(report)
+    _write_json(out_dir / "metrics.json", report)
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -140,8 +164,8 @@ class GraphRunner:
     def __call__(self, cfg: SessionConfig) -> GraphOutcome:
         folder = self.out_dir / f"{cfg.agent}-{cfg.digest()}" / f"seed-{cfg.seed}"
         report = run_graph_session(cfg, folder, progress=False)
-        if not report.get("complete"):
-            raise RuntimeError(f"graph session incomplete: {report.get('status')} (logs in {folder / 'logs'})")
+        if session_status(report) != "COMPLETE":
+            raise RuntimeError(f"graph session {session_status(report).lower()}: {report.get('status')} (logs in {folder / 'logs'})")
         log = read_session_log(str(folder / "session.mcap"))
         # the encoder node logs its refusals but the game's `end` event does not carry them: unknown here (-1)
         return GraphOutcome(log.episodes, log.diagnostics_per_episode, int((log.end_stats or {}).get("ticks", 0)),

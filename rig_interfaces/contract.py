@@ -30,7 +30,7 @@ import enum
 import math
 import typing
 from dataclasses import dataclass
-from typing import Dict, FrozenSet, Iterable, Optional, Tuple
+from typing import Dict, FrozenSet, Iterable, List, Optional, Tuple
 
 from pong_game_node.game import DEFAULT_TICK_S, Action, Event, GameState, Phase
 from stim_encoder.encoding import CONDITIONS, ELECTRODES, KINDS, Condition, Frame, FrameKind
@@ -102,6 +102,30 @@ ROLE_ENDPOINTS: Dict[NodeRole, Endpoints] = {
     NodeRole.AGENT: Endpoints(frozenset({FRAME_TOPIC}), frozenset({CMD_TOPIC})),
     NodeRole.RECORDER: Endpoints(frozenset({STATE_TOPIC, EVENT_TOPIC, FRAME_TOPIC, CMD_TOPIC}), frozenset()),
 }
+
+
+# Who may publish on each topic in a session: one node of the role, with one publisher. Anyone else
+# publishing there is foreign (a second agent, a replay, an injector) and contaminates the session.
+PUBLISHER_OF: Dict[str, NodeRole] = {
+    STATE_TOPIC: NodeRole.GAME, EVENT_TOPIC: NodeRole.GAME, CLOCK_TOPIC: NodeRole.GAME,
+    FRAME_TOPIC: NodeRole.ENCODER, CMD_TOPIC: NodeRole.AGENT, DIAGNOSTICS_TOPIC: NodeRole.AGENT,
+}
+
+
+def foreign_publishers(topic: str, publishers: Iterable[Tuple[str, str]], agent_name: str = NodeRole.AGENT.value
+                       ) -> List[str]:
+    """The publishers on `topic` (as (namespace, node name) pairs, one per publisher endpoint) that are not
+    the session's own: the expected node (the agent role may be filled by a declared external node,
+    `agent_name`), once. A second publisher under the expected name is foreign too."""
+    role = PUBLISHER_OF.get(topic)
+    expected = agent_name if role == NodeRole.AGENT else (role.value if role else None)
+    foreign, own_seen = [], False
+    for namespace, name in publishers:
+        if name == expected and namespace == "/" and not own_seen:
+            own_seen = True
+        else:
+            foreign.append(f"{namespace.rstrip('/')}/{name}")
+    return foreign
 
 
 # ------------------------------------------------------------------------------------------ events

@@ -7,8 +7,15 @@ a node started by hand). It writes one line per status:
     {"v": 1, "node": "pong_game", "status": "started"}                                 the graph is connected
     {"v": 1, "node": "pong_game", "status": "progress", "episodes": N, "tick": T}      per rally (per tick in REALTIME)
     {"v": 1, "node": "pong_game", "status": "over", "episodes": N, "tick": T}          the session's last tick
+    {"v": 1, "node": "recorder", "status": "recorded", "messages": N, "tick": T}       a few times a second: what
+                                                                                      is in the file so far
+    {"v": 1, "node": "<role>", "status": "done", "bad_input": {"<reason>": N, ...}}   on closing: what it refused
+    {"v": 1, "node": "recorder", "status": "foreign", "publisher": "/ns/name", "topic": "/paddle/cmd"}
+                                                                                      a publisher not of the session
 
-Readiness, progress and the end therefore never depend on the wording of a log line. A line that does not
+Readiness, progress and the end therefore never depend on the wording of a log line, and no message on a
+topic can end a session: the orchestrator stops the recorder once the game is over and the recorder has
+caught up with the game's last tick. A line that does not
 follow the schema raises StatusError on the reading side (the orchestrator counts and reports it).
 """
 from __future__ import annotations
@@ -17,7 +24,7 @@ import enum
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 SCHEMA_VERSION = 1
 
@@ -27,13 +34,17 @@ class Status(str, enum.Enum):
     STARTED = "started"
     PROGRESS = "progress"
     OVER = "over"
+    RECORDED = "recorded"
+    DONE = "done"
+    FOREIGN = "foreign"
 
     def __str__(self) -> str:  # the value, as on the wire
         return self.value
 
 
 # the integer fields each status carries (besides v, node, status); READY carries the config digest
-COUNTERS = {Status.PROGRESS: ("episodes", "tick"), Status.OVER: ("episodes", "tick")}
+COUNTERS = {Status.PROGRESS: ("episodes", "tick"), Status.OVER: ("episodes", "tick"),
+            Status.RECORDED: ("messages", "tick")}
 
 
 class StatusError(ValueError):
@@ -46,6 +57,8 @@ class StatusReport:
     status: Status
     config: Optional[str] = None
     counters: Dict[str, int] = field(default_factory=dict)
+    bad_input: Dict[str, int] = field(default_factory=dict)  # DONE: inputs refused, by reason
+    foreign: Optional[Tuple[str, str]] = None  # FOREIGN: (publisher, topic)
 
 
 def encode_status(report: StatusReport) -> bytes:
@@ -53,6 +66,10 @@ def encode_status(report: StatusReport) -> bytes:
     if report.config is not None:
         obj["config"] = report.config
     obj.update(report.counters)
+    if report.status == Status.DONE:
+        obj["bad_input"] = dict(report.bad_input)
+    if report.status == Status.FOREIGN:
+        obj["publisher"], obj["topic"] = report.foreign
     return (json.dumps(obj, separators=(",", ":")) + "\n").encode()
 
 
@@ -79,7 +96,16 @@ def parse_status(line: bytes) -> StatusReport:
     config = obj.get("config")
     if status == Status.READY and not isinstance(config, str):
         raise StatusError("ready needs the config digest")
-    return StatusReport(node, status, config if isinstance(config, str) else None, counters)
+    bad = obj.get("bad_input", {}) if status == Status.DONE else {}
+    if not isinstance(bad, dict) or not all(isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool)
+                                            and v >= 0 for k, v in bad.items()):
+        raise StatusError(f"done needs bad_input as reason -> count, got {bad!r}")
+    foreign = None
+    if status == Status.FOREIGN:
+        foreign = (obj.get("publisher"), obj.get("topic"))
+        if not all(isinstance(x, str) and x for x in foreign):
+            raise StatusError("foreign needs the publisher and the topic")
+    return StatusReport(node, status, config if isinstance(config, str) else None, counters, dict(bad), foreign)
 
 
 class StatusPipe:
@@ -89,10 +115,12 @@ class StatusPipe:
         self.fd, self.node = fd, node
         self.broken = False
 
-    def send(self, status: Status, config: Optional[str] = None, **counters: int) -> None:
+    def send(self, status: Status, config: Optional[str] = None, bad_input: Optional[Dict[str, int]] = None,
+             foreign: Optional[Tuple[str, str]] = None, **counters: int) -> None:
         if self.fd < 0 or self.broken:
             return
+        report = StatusReport(self.node, status, config, counters, dict(bad_input or {}), foreign)
         try:
-            os.write(self.fd, encode_status(StatusReport(self.node, status, config, counters)))
+            os.write(self.fd, encode_status(report))
         except OSError:  # the orchestrator is gone: nobody is listening any more
             self.broken = True

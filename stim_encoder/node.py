@@ -12,6 +12,7 @@ from rig_interfaces import contract as c
 from rig_interfaces.config import build_encoder
 from rig_interfaces.qos import rig_qos
 from rig_interfaces.runtime import counted_warning, declare_session_config, drain, spin_node, status_pipe
+from rig_interfaces.status import Status
 
 
 class StimEncoderNode(Node):
@@ -40,6 +41,7 @@ class StimEncoderNode(Node):
             counted_warning(self, self.bad_input, "refused_frames", self.encoder.last_refusal, every=1000)
 
     def close(self) -> None:
+        self.status.send(Status.DONE, bad_input=self.bad_input)
         drain((self.frame_pub,))
         self.get_logger().info(f"encoder done: refused {self.encoder.refused} frames; bad input {self.bad_input}")
 

@@ -94,7 +94,7 @@ def test_malformed_nan_and_out_of_range_inputs_are_counted_and_ignored(tmp_path)
     rogue = {}
 
     def on_started(pids):  # the rogue floods the graph from before the game starts to the end
-        rogue["proc"] = subprocess.Popen([sys.executable, str(ROOT / "tests" / "rogue_publisher.py")],
+        rogue["proc"] = subprocess.Popen([sys.executable, str(ROOT / "tests" / "rogue_publisher.py"), "flood"],
                                          env=rogue["env"], cwd=ROOT, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.DEVNULL)
 
@@ -107,7 +107,7 @@ def test_malformed_nan_and_out_of_range_inputs_are_counted_and_ignored(tmp_path)
         if "proc" in rogue:
             rogue["proc"].send_signal(signal.SIGINT)
             rogue["proc"].wait(10)
-    assert report["complete"], report["status"]
+    assert report["complete"] and report["verdict"] == "CONTAMINATED", report["status"]
     stats = report["game_end_statistics"]
     assert stats["malformed"] > 0
     assert episode_keys(read_session_log(str(tmp_path / "session.mcap")).episodes) == in_process(cfg)

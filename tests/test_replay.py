@@ -28,7 +28,7 @@ def test_replaying_a_log_into_the_recorder_yields_the_same_messages_in_the_same_
     copy = tmp_path / "replayed.mcap"
     with lease_domain() as lease:
         env = loopback_env(lease.domain_id)
-        recorder = subprocess.Popen([sys.executable, "-m", "recorder.node"] + ros_args({"path": str(copy)}),
+        recorder = subprocess.Popen([sys.executable, "-m", "recorder.node"] + ros_args({"path": str(copy), "stop_on_end": True}),
                                     env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         replay = subprocess.run([sys.executable, "-m", "recorder.replay"] + ros_args(
             {"path": str(original), "rate": 0.0, "wait_s": 20.0}), env=env, capture_output=True, text=True,
