@@ -27,6 +27,7 @@ from typing import Dict, List, Optional
 from rig_interfaces import contract as c
 from rig_interfaces.config import SessionConfig, to_parameters
 from rig_interfaces.dds import PROFILE, lease_domain, loopback_env
+from rig_interfaces.runtime import PARENT_ENV
 from rig_interfaces.status import Status, StatusError, parse_status
 from rig.progress import ProgressBar
 
@@ -91,13 +92,14 @@ class _Child:
     """One node process: its output goes to a log file, its status pipe is read into `statuses`."""
 
     def __init__(self, role: c.NodeRole, cmd: List[str], env: Dict[str, str], log_path: Path,
-                 on_status=None) -> None:
+                 on_status=None, keep_fds=()) -> None:
         self.name, self.log_path = role.value, log_path
         self.log = open(log_path, "w")
         read_fd, write_fd = os.pipe()
         cmd = cmd + ["-p", f"status_fd:={write_fd}"]
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True, pass_fds=(write_fd,))
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     pass_fds=(write_fd, *keep_fds))
         os.close(write_fd)
         self._latest: Dict[Status, object] = {}  # the latest report of each kind (memory stays flat)
         self.bad_lines = 0
@@ -142,6 +144,14 @@ class _Child:
         return self.proc.returncode
 
 
+class Terminated(Exception):
+    """SIGTERM or SIGHUP reached the orchestrator: shut the session down as for Ctrl-C."""
+
+
+def _on_terminate(signum, frame):
+    raise Terminated(signal.Signals(signum).name)
+
+
 def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_id: Optional[int] = None,
               progress: Optional[bool] = None, lockstep_timeout_s: float = 10.0, startup_timeout_s: float = 30.0,
               dds_profile: Path = PROFILE, on_started=None, on_progress=None, strict: bool = False) -> GraphResult:
@@ -152,10 +162,23 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "logs").mkdir(exist_ok=True)
     params = node_parameters(cfg, out_dir, mode, lockstep_timeout_s)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, _on_terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_profile, on_started,
+                          on_progress, strict, params)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_profile, on_started, on_progress,
+               strict, params) -> GraphResult:
     digest = cfg.digest()
     started = time.monotonic()
     with lease_domain(domain_id) as lease:
-        env = loopback_env(lease.domain_id, profile=dds_profile)
+        env = dict(loopback_env(lease.domain_id, profile=dds_profile), **{PARENT_ENV: str(os.getpid())})
         total = cfg.episodes if cfg.episodes else cfg.minutes * 60 / cfg.tick_s
         bar = ProgressBar(total, label=f"{cfg.agent} seed {cfg.seed}",
                           unit="rallies" if cfg.episodes else "ticks", enabled=progress)
@@ -177,7 +200,8 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
         try:
             for role in NODES:
                 cmd = [sys.executable, "-m", MODULES[role]] + ros_args(params[role])
-                children[role.value] = _Child(role, cmd, env, out_dir / "logs" / f"{role.value}.log", on_status)
+                children[role.value] = _Child(role, cmd, env, out_dir / "logs" / f"{role.value}.log", on_status,
+                                              keep_fds=(lease.fileno(),))
             if on_started:
                 on_started({n: ch.proc.pid for n, ch in children.items()})
             game = children[c.NodeRole.GAME.value]
@@ -207,7 +231,12 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
                 time.sleep(0.05)
         except KeyboardInterrupt:
             reason = "interrupted (Ctrl-C)"
+        except Terminated as exc:
+            reason = f"interrupted ({exc})"
         finally:
+            if threading.current_thread() is threading.main_thread():  # a second signal must not cut the shutdown
+                for sig in (signal.SIGTERM, signal.SIGHUP):
+                    signal.signal(sig, signal.SIG_IGN)
             codes = _shut_down(children, complete)
             bar.close()
     done = {n: ch.latest(Status.DONE) for n, ch in children.items()}

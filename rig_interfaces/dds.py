@@ -41,6 +41,11 @@ class DomainLease:
         self.domain_id = domain_id
         self._handle = handle
 
+    def fileno(self) -> int:
+        """The locked file: a process holding a copy of it keeps the lease (the nodes do, so a domain is not
+        handed to the next run while any node of this one still lives)."""
+        return self._handle.fileno()
+
     def release(self) -> None:
         if self._handle is not None:
             fcntl.flock(self._handle, fcntl.LOCK_UN)

@@ -2,6 +2,9 @@
 done or Ctrl-C, shut down cleanly."""
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
 import sys
 from typing import Callable
 
@@ -28,9 +31,27 @@ def status_pipe(node, cfg: SessionConfig) -> StatusPipe:
     return pipe
 
 
+PARENT_ENV = "RIG_PARENT_PID"  # set by the orchestrator for the nodes it starts
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """A node started by the orchestrator gets SIGTERM (a clean shutdown, like Ctrl-C) the moment the
+    orchestrator dies, however it dies (SIGKILL included): Linux's parent-death signal. If the orchestrator is
+    already gone when this runs, the node exits at once."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != int(parent):
+        sys.exit(f"the orchestrator (pid {parent}) is gone: not starting")
+
+
 def spin_node(make_node: Callable[[], "object"], args=None) -> int:
     """Create the node, spin until its `finished` future completes (or SIGINT / SIGTERM), call its `close()`."""
     import rclpy
+
+    die_with_parent()
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args if args is not None else sys.argv)

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -185,5 +186,59 @@ def test_ctrl_c_stops_every_node_and_keeps_a_readable_log(tmp_path):
     assert "INCOMPLETE - interrupted" in output
     assert file_is_complete(str(out / "session.mcap"))
     assert len(read_session_log(str(out / "session.mcap")).episodes) >= 1
-    leftover = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
-    assert leftover == [], f"node processes still running: {leftover}"
+    assert _nodes_of(proc.pid) == [], "node processes still running"
+
+
+def _nodes_of(orchestrator_pid):
+    """Live processes started by that orchestrator (it marks each node's environment with its pid)."""
+    mark = f"RIG_PARENT_PID={orchestrator_pid}".encode()
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and mark in (proc / "environ").read_bytes().split(b"\0"):
+                state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+                if state != "Z":
+                    found.append(int(proc.name))
+        except OSError:  # gone meanwhile, or not ours to read
+            pass
+    return found
+
+
+def _start_and_wait_for_play(out, *extra):
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--episodes", "200", "--seed", "2",
+                             "--out", str(out), "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    mcap = out / "session.mcap"
+    for _ in range(600):
+        if mcap.exists() and mcap.stat().st_size > 100_000:
+            return proc
+        time.sleep(0.1)
+    proc.kill()
+    raise AssertionError("the session never started playing")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_shut_down_like_ctrl_c(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = _start_and_wait_for_play(out)
+    assert len(_nodes_of(proc.pid)) == 4
+    proc.send_signal(sig)
+    output, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and f"INCOMPLETE - interrupted ({sig.name})" in output, output
+    assert file_is_complete(str(out / "session.mcap"))
+    assert _nodes_of(proc.pid) == []
+
+
+def test_sigkill_of_the_orchestrator_leaves_no_process_and_a_readable_log(tmp_path):
+    out = tmp_path / "run"
+    proc = _start_and_wait_for_play(out)
+    assert len(_nodes_of(proc.pid)) == 4
+    proc.kill()
+    proc.wait(10)
+    for _ in range(200):  # each node got SIGTERM from the kernel (parent-death signal) and shuts down cleanly
+        if not _nodes_of(proc.pid):
+            break
+        time.sleep(0.1)
+    assert _nodes_of(proc.pid) == []
+    assert file_is_complete(str(out / "session.mcap"))  # the recorder closed its file on the way out
+    assert len(read_session_log(str(out / "session.mcap")).episodes) >= 1
