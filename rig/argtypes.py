@@ -30,3 +30,14 @@ def _number(text: str, kind, what: str):
         return kind(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+
+
+# ROS 2's valid domain ids for UDP (Fast DDS port arithmetic): 0..232 on Linux
+MAX_DOMAIN_ID = 232
+
+
+def domain_id(text: str) -> int:
+    v = _number(text, int, "a whole number")
+    if not 0 <= v <= MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(f"must be a ROS_DOMAIN_ID in 0..{MAX_DOMAIN_ID}, got {v}")
+    return v

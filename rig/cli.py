@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
-from rig.argtypes import non_negative_int, positive_float, positive_int
+from rig.argtypes import domain_id, non_negative_int, positive_float, positive_int
 
 
 def _key_value(text: str):
@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="LOCKSTEP: wall seconds to wait for a command before the paddle stays (default 10)")
     run.add_argument("--in-process", action="store_true",
                      help="run the same cores in this process without ROS (fast; no MCAP)")
-    run.add_argument("--domain-id", type=non_negative_int, default=None,
+    run.add_argument("--domain-id", type=domain_id, default=None,
                      help="ROS_DOMAIN_ID to use (default: a free one, locked for the run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--strict", action="store_true",
@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("mcap", type=Path)
     rp.add_argument("--rate", type=float, default=1.0, help="speed factor: 1 = recorded timing (default), "
                                                            "10 = ten times faster, 0 = as fast as possible")
-    rp.add_argument("--domain-id", type=non_negative_int, default=None,
+    rp.add_argument("--domain-id", type=domain_id, default=None,
                     help="ROS_DOMAIN_ID of the graph to publish into (default: a free one, printed)")
     rp.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers (default 10)")
 
@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "bridge's session or a `rig replay`. Stops on Ctrl-C, or with --until-end "
                                     "shortly after an `end` event on /pong/event.")
     rc.add_argument("--out", type=Path, required=True, help="MCAP file to write")
-    rc.add_argument("--domain-id", type=non_negative_int, required=True, help="ROS_DOMAIN_ID of the graph")
+    rc.add_argument("--domain-id", type=domain_id, required=True, help="ROS_DOMAIN_ID of the graph")
     rc.add_argument("--until-end", action="store_true",
                     help="stop 0.5 s after the first `end` event (e.g. at the end of a replayed session); any "
                          "participant can send one, so a live session's recorder never uses this")
@@ -138,14 +138,25 @@ def cmd_run(args) -> int:
     except ValueError as exc:
         fail(str(exc))
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"
+    try:  # refuse an unwritable folder before any node starts
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write-test").write_text("")
+        (out / ".write-test").unlink()
+    except OSError as exc:
+        fail(f"cannot write to --out {out}: {exc.strerror}")
     if args.in_process:
         if args.realtime:
             raise SystemExit("rig run: error: --realtime needs the graph; drop --in-process")
         report = run_inprocess_session(cfg, out)
     else:
-        report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
-                                   progress=False if args.no_progress else None, domain_id=args.domain_id,
-                                   lockstep_timeout_s=args.lockstep_timeout, strict=args.strict)
+        from rig_interfaces.dds import DomainBusy
+
+        try:
+            report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
+                                       progress=False if args.no_progress else None, domain_id=args.domain_id,
+                                       lockstep_timeout_s=args.lockstep_timeout, strict=args.strict)
+        except DomainBusy as exc:
+            fail(str(exc))
     print(summary_text(report, out))
     return exit_code(report)
 
@@ -191,8 +202,13 @@ def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -
     from rig.orchestrator import ros_args
     from rig_interfaces.dds import lease_domain, loopback_env
 
+    from rig_interfaces.dds import DomainBusy
+
     if domain_id is None:
-        lease = lease_domain()
+        try:
+            lease = lease_domain()
+        except DomainBusy as exc:
+            raise SystemExit(f"rig: error: {exc}")
         domain_id = lease.domain_id
     print(f"{label} on ROS_DOMAIN_ID={domain_id} (loopback only)", flush=True)
     proc = subprocess.Popen([sys.executable, "-m", module] + ros_args(params), env=loopback_env(domain_id))

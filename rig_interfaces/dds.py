@@ -34,6 +34,10 @@ def loopback_env(domain_id: int, base: Optional[Dict[str, str]] = None, profile:
     return env
 
 
+class DomainBusy(RuntimeError):
+    """No domain could be leased: the asked-for one is in use by another run, or none is free."""
+
+
 class DomainLease:
     """Holds an exclusive lock on one ROS_DOMAIN_ID for the life of a run, so concurrent runs never share one."""
 
@@ -66,13 +70,17 @@ def lease_domain(preferred: Optional[int] = None, rng: Optional[random.Random] =
     if preferred is not None:
         candidates = [preferred]
     for domain_id in candidates:
-        handle = open(LOCK_DIR / f"rig-ros-domain-{domain_id}.lock", "w")
+        try:
+            handle = open(LOCK_DIR / f"rig-ros-domain-{domain_id}.lock", "w")
+        except OSError as exc:
+            raise DomainBusy(f"cannot open the domain lock file in {LOCK_DIR} ({exc.strerror}); set "
+                             f"RIG_LOCK_DIR to a writable folder") from None
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             handle.close()
             continue
         return DomainLease(domain_id, handle)
-    raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}"
+    raise DomainBusy(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}"
                        if preferred is None else f"ROS_DOMAIN_ID {preferred} is in use by another run")
 

@@ -27,6 +27,8 @@ def rig(*args, cwd=ROOT):
     (["run", "--agent", "dp", "--agent-param", "replan=often", "--in-process"], "replan must be"),
     (["run", "--max-amplitude-mv", "10000", "--in-process"], "max_amplitude_mv must be a finite number in"),
     (["run", "--max-rate-hz", "inf", "--in-process"], "max_rate_hz must be a finite number in"),
+    (["run", "--domain-id", "500"], "must be a ROS_DOMAIN_ID in 0..232"),
+    (["run", "--in-process", "--out", "/proc/no-such-place/run"], "cannot write to --out"),
 ])
 def test_bad_arguments_get_a_clear_error(args, message):
     r = rig(*args)
@@ -56,3 +58,11 @@ def test_help_explains_every_command():
         assert r.returncode == 0 and "usage: rig" in r.stdout
     info = rig("info")
     assert "/paddle/cmd" in info.stdout and "geometry_msgs/msg/TwistStamped" in info.stdout
+
+
+def test_a_leased_domain_gets_one_line(tmp_path):
+    from rig_interfaces.dds import lease_domain
+
+    with lease_domain() as lease:
+        r = rig("run", "--domain-id", str(lease.domain_id), "--episodes", "1", "--out", str(tmp_path / "x"))
+    assert r.returncode != 0 and "is in use by another run" in r.stderr and "Traceback" not in r.stderr
