@@ -38,6 +38,7 @@ class RecorderNode(Node):
         self.finished = Future()
         self.bad_input = {}
         self.foreign = set()
+        self._unnamed = {}
         self.last_tick = 0
         self.tick_ns = c.SimClock(self.cfg.tick_s).tick_ns
         self._flushed_at = time.monotonic()
@@ -98,17 +99,27 @@ class RecorderNode(Node):
         self.report()
         self.look_for_foreign_publishers()
 
+    UNNAMED_POLLS = 10  # of 0.2 s: 2 s
+
     def look_for_foreign_publishers(self) -> None:
         """Who publishes on each rig topic (the ROS graph: node names, one entry per publisher endpoint); any
         publisher that is not the session's own is named, once, to the orchestrator and in the log."""
         for topic in c.TOPIC_TYPES:
             endpoints = [(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(topic)]
             for name in c.foreign_publishers(topic, endpoints, self.params["agent_name"]):
+                # an endpoint whose node name has not arrived yet (or is leaving) reads as unknown for a moment;
+                # an unnamed publisher is foreign only if it stays so for UNNAMED_POLLS polls in a row
+                if c.UNKNOWN_NODE in name:
+                    self._unnamed[topic] = self._unnamed.get(topic, 0) + 1
+                    if self._unnamed[topic] < self.UNNAMED_POLLS:
+                        continue
                 if (name, topic) not in self.foreign:
                     self.foreign.add((name, topic))
                     self.bad_input[f"foreign publisher {name} on {topic}"] = 1
                     self.get_logger().warning(f"foreign publisher {name} on {topic}: the session is contaminated")
                     self.status.send(Status.FOREIGN, foreign=(name, topic))
+            if not any(c.UNKNOWN_NODE in n for n in c.foreign_publishers(topic, endpoints, self.params["agent_name"])):
+                self._unnamed.pop(topic, None)
 
     def close(self) -> None:
         self.status.send(Status.DONE, bad_input=self.bad_input)

@@ -27,8 +27,7 @@ from typing import Dict, List, Optional
 from rig_interfaces import contract as c
 from rig_interfaces.config import SessionConfig, to_parameters
 from rig_interfaces.dds import PROFILE, lease_domain, loopback_env
-from rig_interfaces.runtime import PARENT_ENV
-from rig_interfaces.status import Status, StatusError, parse_status
+from rig_interfaces.status import PARENT_ENV, Status, StatusError, parse_status
 from rig.progress import ProgressBar
 
 NODES = (c.NodeRole.RECORDER, c.NodeRole.ENCODER, c.NodeRole.AGENT, c.NodeRole.GAME)  # start order

@@ -112,6 +112,9 @@ PUBLISHER_OF: Dict[str, NodeRole] = {
 }
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # what the ROS graph shows for an endpoint whose node is not yet known
+
+
 def foreign_publishers(topic: str, publishers: Iterable[Tuple[str, str]], agent_name: str = NodeRole.AGENT.value
                        ) -> List[str]:
     """The publishers on `topic` (as (namespace, node name) pairs, one per publisher endpoint) that are not

@@ -2,14 +2,11 @@
 done or Ctrl-C, shut down cleanly."""
 from __future__ import annotations
 
-import ctypes
-import os
-import signal
 import sys
 from typing import Callable
 
 from rig_interfaces.config import SessionConfig, from_parameters, parameter_defaults
-from rig_interfaces.status import Status, StatusPipe
+from rig_interfaces.status import Status, StatusPipe, die_with_parent
 
 
 def declare_session_config(node) -> SessionConfig:
@@ -29,22 +26,6 @@ def status_pipe(node, cfg: SessionConfig) -> StatusPipe:
     pipe = StatusPipe(node.declare_parameter("status_fd", -1).value, node.get_name())
     pipe.send(Status.READY, config=cfg.digest())
     return pipe
-
-
-PARENT_ENV = "RIG_PARENT_PID"  # set by the orchestrator for the nodes it starts
-PR_SET_PDEATHSIG = 1
-
-
-def die_with_parent() -> None:
-    """A node started by the orchestrator gets SIGTERM (a clean shutdown, like Ctrl-C) the moment the
-    orchestrator dies, however it dies (SIGKILL included): Linux's parent-death signal. If the orchestrator is
-    already gone when this runs, the node exits at once."""
-    parent = os.environ.get(PARENT_ENV)
-    if not parent or not sys.platform.startswith("linux"):
-        return
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    if os.getppid() != int(parent):
-        sys.exit(f"the orchestrator (pid {parent}) is gone: not starting")
 
 
 def spin_node(make_node: Callable[[], "object"], args=None) -> int:

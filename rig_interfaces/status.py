@@ -17,12 +17,18 @@ Readiness, progress and the end therefore never depend on the wording of a log l
 topic can end a session: the orchestrator stops the recorder once the game is over and the recorder has
 caught up with the game's last tick. A line that does not
 follow the schema raises StatusError on the reading side (the orchestrator counts and reports it).
+
+The orchestrator also marks each node's environment with its own pid (RIG_PARENT_PID): a node so started
+dies with it (`die_with_parent`).
 """
 from __future__ import annotations
 
+import ctypes
 import enum
 import json
 import os
+import signal
+import sys
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
 
@@ -124,3 +130,19 @@ class StatusPipe:
             os.write(self.fd, encode_status(report))
         except OSError:  # the orchestrator is gone: nobody is listening any more
             self.broken = True
+
+
+PARENT_ENV = "RIG_PARENT_PID"  # set by the orchestrator for the nodes it starts
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """A node started by the orchestrator gets SIGTERM (a clean shutdown, like Ctrl-C) the moment the
+    orchestrator dies, however it dies (SIGKILL included): Linux's parent-death signal. If the orchestrator is
+    already gone when this runs, the node exits at once."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != int(parent):
+        sys.exit(f"the orchestrator (pid {parent}) is gone: not starting")

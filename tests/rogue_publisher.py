@@ -1,6 +1,6 @@
 """A hostile participant for the tests: joins a session's domain and misbehaves until killed.
 
-    python rogue_publisher.py MODE    (with the rig's loopback environment)
+    python rogue_publisher.py MODE[,MODE...]    (with the rig's loopback environment)
 
 MODE
   flood         malformed input on every input topic: NaN / infinite / out-of-range commands, stamps off the tick
@@ -26,7 +26,7 @@ CDR_HEADER = b"\x00\x01\x00\x00"  # little-endian CDR encapsulation
 
 
 def main() -> None:
-    mode = sys.argv[1]
+    modes = sys.argv[1].split(",")
     rclpy.init(args=sys.argv)
     node = rclpy.create_node("rogue")
     qos = rig_qos()
@@ -81,12 +81,15 @@ def main() -> None:
         cmd.publish(m)
 
     actions = {"flood": flood, "forged-events": forged_events, "garbage": garbage, "loud-frames": loud_frames}
-    if mode == "second-agent":
+    if "second-agent" in modes:
         node.create_subscription(JointState, c.STATE_TOPIC, second_agent, qos)
-    else:
-        def tick() -> None:
-            k[0] += 1
-            actions[mode]()
+    timed = [actions[m] for m in modes if m != "second-agent"]
+
+    def tick() -> None:
+        k[0] += 1
+        for action in timed:
+            action()
+    if timed:
         node.create_timer(0.01, tick)
     try:
         rclpy.spin(node)

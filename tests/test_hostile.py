@@ -57,9 +57,16 @@ def assert_contaminated_by_the_rogue(report, topic):
     assert f"/rogue on {topic}" in report["foreign_publishers"], report["foreign_publishers"]
 
 
-def test_a_flood_of_malformed_input_is_refused_and_counted(tmp_path):
+@pytest.fixture(scope="module")
+def every_attack_but_a_second_agent(tmp_path_factory):
+    """One session under four attacks at once (they cannot change the table, so it must equal in-process)."""
+    tmp_path = tmp_path_factory.mktemp("attacked")
     cfg = SessionConfig(seed=8, episodes=5)
-    report = attacked_session(tmp_path, "flood", cfg)
+    return attacked_session(tmp_path, "flood,forged-events,garbage,loud-frames", cfg), tmp_path, cfg
+
+
+def test_a_flood_of_malformed_input_is_refused_and_counted(every_attack_but_a_second_agent):
+    report, tmp_path, cfg = every_attack_but_a_second_agent
     assert_contaminated_by_the_rogue(report, c.CMD_TOPIC)
     bad = report["bad_input"]
     assert bad["agent"]["malformed_frames"] > 0 and bad["stim_encoder"]["malformed_states"] > 0
@@ -67,32 +74,27 @@ def test_a_flood_of_malformed_input_is_refused_and_counted(tmp_path):
     assert game_table(tmp_path) == episode_keys(run_session(cfg).episodes)
 
 
-def test_a_second_agent_contaminates_the_session(tmp_path):
-    report = attacked_session(tmp_path, "second-agent", SessionConfig(seed=9, episodes=4))
-    assert_contaminated_by_the_rogue(report, c.CMD_TOPIC)
-
-
-def test_forged_events_neither_stop_the_recorder_nor_pass_as_clean(tmp_path):
-    cfg = SessionConfig(seed=10, episodes=5)
-    report = attacked_session(tmp_path, "forged-events", cfg)
+def test_forged_events_neither_stop_the_recorder_nor_pass_as_clean(every_attack_but_a_second_agent):
+    report, tmp_path, cfg = every_attack_but_a_second_agent
     assert_contaminated_by_the_rogue(report, c.EVENT_TOPIC)
-    assert game_table(tmp_path) == episode_keys(run_session(cfg).episodes)
     states = sum(1 for _ in read_messages(str(tmp_path / "session.mcap"), topics=[c.STATE_TOPIC]))
     assert states >= run_session(cfg).ticks  # recorded to the end, not stopped by a forged `end`
 
 
-def test_garbage_bytes_kill_no_node_and_the_log_keeps_them(tmp_path):
-    cfg = SessionConfig(seed=11, episodes=4)
-    report = attacked_session(tmp_path, "garbage", cfg)
+def test_garbage_bytes_kill_no_node_and_the_log_keeps_them(every_attack_but_a_second_agent):
+    report, tmp_path, cfg = every_attack_but_a_second_agent
     assert_contaminated_by_the_rogue(report, c.CLOCK_TOPIC)
-    assert game_table(tmp_path) == episode_keys(run_session(cfg).episodes)
     assert report["bad_input"]["recorder"].get("undecodable_clock", 0) > 0
 
 
-def test_frames_over_the_envelope_are_refused_and_never_answered(tmp_path):
-    cfg = SessionConfig(seed=12, episodes=4)
-    report = attacked_session(tmp_path, "loud-frames", cfg)
+def test_frames_over_the_envelope_are_refused_and_never_answered(every_attack_but_a_second_agent):
+    report, tmp_path, cfg = every_attack_but_a_second_agent
     assert_contaminated_by_the_rogue(report, c.FRAME_TOPIC)
     assert report["bad_input"]["agent"]["refused_frames"] > 0
     # answering (or learning from) one of them would draw from the agent's stream and change the table
     assert game_table(tmp_path) == episode_keys(run_session(cfg).episodes)
+
+
+def test_a_second_agent_contaminates_the_session(tmp_path):
+    report = attacked_session(tmp_path, "second-agent", SessionConfig(seed=9, episodes=4))
+    assert_contaminated_by_the_rogue(report, c.CMD_TOPIC)
