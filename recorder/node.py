@@ -5,7 +5,7 @@ leaves a file that reads back up to its last chunk. The recorder keeps the bytes
 or not; it decodes only /clock (for the flush cadence), and a /clock it cannot decode is counted, not fatal.
 Nothing sent on a topic stops it: in a session the orchestrator stops it (SIGINT) once the game is over and
 the recorder's `recorded` status shows it has caught up; `rig record --until-end` (`stop_on_end`) stops it
-after an `end` event instead, for recording a replay. Started by the orchestrator it also stores the
+once nothing has arrived for a second after an `end` event instead, for recording a replay. Started by the orchestrator it also stores the
 session's configuration in the file (`record_config`).
 """
 from __future__ import annotations
@@ -31,13 +31,14 @@ class RecorderNode(Node):
         self.cfg = declare_session_config(self)
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ("path", "session.mcap"), ("record_config", False), ("flush_every_sim_s", 60.0),
-            ("stop_on_end", False), ("end_grace_s", 0.5), ("agent_name", c.NodeRole.AGENT.value))}
+            ("stop_on_end", False), ("end_quiet_s", 1.0), ("agent_name", c.NodeRole.AGENT.value))}
         self.params = p
         metadata = {k: json.dumps(v) for k, v in self.cfg.to_dict().items()} if p["record_config"] else None
         self.writer = McapRos2Writer(p["path"], metadata=metadata)
         self.finished = Future()
         self.bad_input = {}
         self.foreign = set()
+        self._last_message_at = time.monotonic()
         self._unnamed = {}
         self.last_tick = 0
         self.tick_ns = c.SimClock(self.cfg.tick_s).tick_ns
@@ -57,6 +58,7 @@ class RecorderNode(Node):
     def _callback_for(self, topic: str):
         def on_message(data: bytes) -> None:
             self.writer.write(topic, data, time.time_ns())
+            self._last_message_at = time.monotonic()
             if topic == c.CLOCK_TOPIC:
                 self.on_clock(data)
             elif topic == c.EVENT_TOPIC and self.params["stop_on_end"]:
@@ -85,11 +87,13 @@ class RecorderNode(Node):
         except Exception:
             return
         if name == c.EventName.END and self.end_timer is None:
-            self.end_timer = self.create_timer(self.params["end_grace_s"], self.on_end_grace)
+            self.end_timer = self.create_timer(0.1, self.stop_when_quiet)
 
-    def on_end_grace(self) -> None:
-        self.end_timer.cancel()
-        if not self.finished.done():
+    def stop_when_quiet(self) -> None:
+        """After an `end`, the other topics' last messages may still be on their way (each topic is its own
+        writer): stop once nothing has arrived for end_quiet_s."""
+        if time.monotonic() - self._last_message_at >= self.params["end_quiet_s"] and not self.finished.done():
+            self.end_timer.cancel()
             self.finished.set_result(True)
 
     def report(self) -> None:

@@ -101,11 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     rc = sub.add_parser("record", help="record every rig topic of a live graph to MCAP (until Ctrl-C)",
                         description="Start the recorder node alone on loopback-only DDS, e.g. to capture a "
                                     "bridge's session or a `rig replay`. Stops on Ctrl-C, or with --until-end "
-                                    "shortly after an `end` event on /pong/event.")
+                                    "once the graph is quiet after an `end` event on /pong/event.")
     rc.add_argument("--out", type=Path, required=True, help="MCAP file to write")
     rc.add_argument("--domain-id", type=domain_id, required=True, help="ROS_DOMAIN_ID of the graph")
     rc.add_argument("--until-end", action="store_true",
-                    help="stop 0.5 s after the first `end` event (e.g. at the end of a replayed session); any "
+                    help="stop once no message has arrived for 1 s after an `end` event (e.g. at the end of a "
+                         "replayed session); any "
                          "participant can send one, so a live session's recorder never uses this")
 
     sub.add_parser("info", help="versions, topics, agents, conditions and the DDS settings")
