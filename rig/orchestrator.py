@@ -26,7 +26,7 @@ from typing import Dict, List, Optional
 
 from rig_interfaces import contract as c
 from rig_interfaces.config import SessionConfig, to_parameters
-from rig_interfaces.dds import PROFILE, lease_domain, loopback_env
+from rig_interfaces.dds import PROFILE, lease_domain, loopback_env, remove_dead_segments, shared_memory_segments
 from rig_interfaces.status import PARENT_ENV, Status, StatusError, parse_status
 from rig.progress import ProgressBar
 
@@ -176,6 +176,7 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
                strict, params) -> GraphResult:
     digest = cfg.digest()
     started = time.monotonic()
+    segments_before = shared_memory_segments()
     with lease_domain(domain_id) as lease:
         env = dict(loopback_env(lease.domain_id, profile=dds_profile), **{PARENT_ENV: str(os.getpid())})
         total = cfg.episodes if cfg.episodes else cfg.minutes * 60 / cfg.tick_s
@@ -237,6 +238,7 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
                 for sig in (signal.SIGTERM, signal.SIGHUP):
                     signal.signal(sig, signal.SIG_IGN)
             codes = _shut_down(children, complete)
+            remove_dead_segments(shared_memory_segments() - segments_before)
             bar.close()
     done = {n: ch.latest(Status.DONE) for n, ch in children.items()}
     return GraphResult(out_dir, complete, reason, codes, time.monotonic() - started, lease.domain_id,

@@ -2,7 +2,16 @@
 
 The environment returned by `loopback_env` is what each node process gets: rmw_fastrtps_cpp, the shipped
 Fast DDS profile (127.0.0.1 only, no multicast, no shared memory), ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-and the run's own domain. Going beyond localhost is a deliberate user choice (`--lab-network PROFILE.xml`
+and the run's own domain.
+
+What Fast DDS does beyond the profile (measured with `ss -uanp` and /dev/shm; tests/test_network.py): with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps (Jazzy) adds its own localhost transports to each
+participant: one shared-memory segment pair (/dev/shm/fastrtps_<id>, _el) and one UDP socket bound to
+0.0.0.0 on an ephemeral port, beside the profile's sockets on 127.0.0.1. Unset, or SYSTEM_DEFAULT, neither
+appears, but the project's network rule asks for LOCALHOST, so it stays. The extra socket only ever sends to
+the 127.0.0.1 locators the participants announce: a veth interface in the test's network namespace sees
+zero packets during a session. A killed participant cannot remove its segment; the orchestrator removes the
+session's own dead segments when the session ends (`remove_dead_segments`). Going beyond localhost is a deliberate user choice (`--lab-network PROFILE.xml`
 in `rig run`), never a default.
 """
 from __future__ import annotations
@@ -16,6 +25,34 @@ from typing import Dict, Optional
 PROFILE = Path(__file__).with_name("fastdds_loopback.xml")
 DOMAIN_RANGE = range(1, 101)  # Fast DDS port arithmetic stays valid far beyond this
 LOCK_DIR = Path(os.environ.get("RIG_LOCK_DIR", "/tmp"))
+
+
+SHM_DIR = Path("/dev/shm")
+
+
+def shared_memory_segments() -> set:
+    """Fast DDS's shared-memory lock files now present (one `_el` file per segment)."""
+    try:
+        return {p.name for p in SHM_DIR.glob("fastrtps_*_el")}
+    except OSError:
+        return set()
+
+
+def remove_dead_segments(created: set) -> int:
+    """Remove the segments of `created` whose owner is gone (its lock file is no longer locked), and only
+    those: another run's segments are never touched. Returns how many were removed."""
+    removed = 0
+    for lock_name in created:
+        lock = SHM_DIR / lock_name
+        try:
+            with open(lock, "ab") as f:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)  # succeeds only if no living process holds it
+            lock.unlink()
+            (SHM_DIR / lock_name[:-3]).unlink(missing_ok=True)
+            removed += 1
+        except OSError:  # in use, or already gone
+            continue
+    return removed
 
 
 def loopback_env(domain_id: int, base: Optional[Dict[str, str]] = None, profile: Path = PROFILE) -> Dict[str, str]:
