@@ -120,7 +120,10 @@ class PongGameNode(Node):
         """On completion and on Ctrl-C alike: the table of the rallies completed so far, then a clean exit."""
         self.status.send(Status.DONE, bad_input=self.malformed)
         if self.params["episodes_csv"]:
-            write_episodes_csv(self.params["episodes_csv"], self.clockwork.game.episodes)
+            try:
+                write_episodes_csv(self.params["episodes_csv"], self.clockwork.game.episodes)
+            except OSError as exc:
+                self.get_logger().error(f"cannot write {self.params['episodes_csv']}: {exc.strerror}")
         drain((self.state_pub, self.event_pub, self.clock_pub))
 
 

@@ -37,9 +37,9 @@ class RecorderNode(Node):
         self.writer = McapRos2Writer(p["path"], metadata=metadata)
         self.finished = Future()
         self.bad_input = {}
-        self.foreign = set()
+        self.watch = c.ForeignPublisherWatch(p["agent_name"])
+        self.exit_code = 0
         self._last_message_at = time.monotonic()
-        self._unnamed = {}
         self.last_tick = 0
         self.tick_ns = c.SimClock(self.cfg.tick_s).tick_ns
         self._flushed_at = time.monotonic()
@@ -57,7 +57,12 @@ class RecorderNode(Node):
 
     def _callback_for(self, topic: str):
         def on_message(data: bytes) -> None:
-            self.writer.write(topic, data, time.time_ns())
+            if self.exit_code:
+                return
+            try:
+                self.writer.write(topic, data, time.time_ns())
+            except OSError as exc:
+                return self.storage_failed(exc)
             self._last_message_at = time.monotonic()
             if topic == c.CLOCK_TOPIC:
                 self.on_clock(data)
@@ -76,7 +81,10 @@ class RecorderNode(Node):
         # once per simulated minute, and at least every 10 s of wall time (a /clock from elsewhere cannot
         # postpone the flush that keeps a killed recorder's file readable)
         if ns >= self._next_flush_ns or time.monotonic() - self._flushed_at > 10.0:
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except OSError as exc:
+                return self.storage_failed(exc)
             self._flushed_at = time.monotonic()
             period = int(self.params["flush_every_sim_s"] * 1e9)
             self._next_flush_ns = (ns // period + 1) * period
@@ -103,31 +111,32 @@ class RecorderNode(Node):
         self.report()
         self.look_for_foreign_publishers()
 
-    UNNAMED_POLLS = 10  # of 0.2 s: 2 s
-
     def look_for_foreign_publishers(self) -> None:
         """Who publishes on each rig topic (the ROS graph: node names, one entry per publisher endpoint); any
         publisher that is not the session's own is named, once, to the orchestrator and in the log."""
         for topic in c.TOPIC_TYPES:
             endpoints = [(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(topic)]
-            for name in c.foreign_publishers(topic, endpoints, self.params["agent_name"]):
-                # an endpoint whose node name has not arrived yet (or is leaving) reads as unknown for a moment;
-                # an unnamed publisher is foreign only if it stays so for UNNAMED_POLLS polls in a row
-                if c.UNKNOWN_NODE in name:
-                    self._unnamed[topic] = self._unnamed.get(topic, 0) + 1
-                    if self._unnamed[topic] < self.UNNAMED_POLLS:
-                        continue
-                if (name, topic) not in self.foreign:
-                    self.foreign.add((name, topic))
-                    self.bad_input[f"foreign publisher {name} on {topic}"] = 1
-                    self.get_logger().warning(f"foreign publisher {name} on {topic}: the session is contaminated")
-                    self.status.send(Status.FOREIGN, foreign=(name, topic))
-            if not any(c.UNKNOWN_NODE in n for n in c.foreign_publishers(topic, endpoints, self.params["agent_name"])):
-                self._unnamed.pop(topic, None)
+            for name in self.watch.observe(topic, endpoints):
+                self.bad_input[f"foreign publisher {name} on {topic}"] = 1
+                self.get_logger().warning(f"foreign publisher {name} on {topic}: the session is contaminated")
+                self.status.send(Status.FOREIGN, foreign=(name, topic))
+
+    EXIT_STORAGE = 4  # the exit code of a recorder that could not write its file
+
+    def storage_failed(self, exc: OSError) -> None:
+        """The disk is full or gone: stop recording (what was flushed stays readable) and exit non-zero."""
+        self.get_logger().error(f"cannot write {self.params['path']}: {exc.strerror}; recording stopped")
+        self.exit_code = self.EXIT_STORAGE
+        if not self.finished.done():
+            self.finished.set_result(True)
 
     def close(self) -> None:
         self.status.send(Status.DONE, bad_input=self.bad_input)
-        self.writer.close()
+        try:
+            self.writer.close()
+        except OSError as exc:
+            self.get_logger().error(f"cannot finish {self.params['path']}: {exc.strerror}")
+            self.exit_code = self.EXIT_STORAGE
         self.report()
         self.get_logger().info(f"wrote {self.params['path']}: {self.writer.counts}; bad input {self.bad_input}")
 

@@ -145,19 +145,23 @@ def cmd_run(args) -> int:
         (out / ".write-test").unlink()
     except OSError as exc:
         fail(f"cannot write to --out {out}: {exc.strerror}")
-    if args.in_process:
-        if args.realtime:
-            raise SystemExit("rig run: error: --realtime needs the graph; drop --in-process")
-        report = run_inprocess_session(cfg, out)
-    else:
-        from rig_interfaces.dds import DomainBusy
+    from rig_interfaces.dds import DomainBusy
 
-        try:
+    if args.in_process and args.realtime:
+        fail("--realtime needs the graph; drop --in-process")
+    try:
+        if args.in_process:
+            report = run_inprocess_session(cfg, out)
+        else:
             report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
                                        progress=False if args.no_progress else None, domain_id=args.domain_id,
                                        lockstep_timeout_s=args.lockstep_timeout, strict=args.strict)
-        except DomainBusy as exc:
-            fail(str(exc))
+    except DomainBusy as exc:
+        fail(str(exc))
+    except OSError as exc:  # e.g. the disk filled up: every node has been stopped by then
+        written = ", ".join(f"{p.name} ({p.stat().st_size} B)" for p in sorted(out.iterdir()) if p.is_file())
+        raise SystemExit(f"rig run: error: cannot write the session's outputs in {out}: "
+                         f"{exc.strerror or exc}; written: {written or 'nothing'}")
     print(summary_text(report, out))
     return exit_code(report)
 

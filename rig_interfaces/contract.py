@@ -131,6 +131,31 @@ def foreign_publishers(topic: str, publishers: Iterable[Tuple[str, str]], agent_
     return foreign
 
 
+class ForeignPublisherWatch:
+    """Polls of the ROS graph -> the foreign publishers seen, each reported once. An endpoint whose node name
+    has not arrived yet (or that is leaving) reads as unknown for a moment: an unnamed publisher counts as
+    foreign only if it stays so for `unnamed_polls` polls in a row."""
+
+    def __init__(self, agent_name: str = NodeRole.AGENT.value, unnamed_polls: int = 10) -> None:
+        self.agent_name, self.unnamed_polls = agent_name, unnamed_polls
+        self.seen: set = set()
+        self._unnamed: Dict[str, int] = {}
+
+    def observe(self, topic: str, publishers: Iterable[Tuple[str, str]]) -> List[str]:
+        """The publishers on `topic` newly found foreign by this poll."""
+        found = foreign_publishers(topic, publishers, self.agent_name)
+        unnamed = [n for n in found if UNKNOWN_NODE in n]
+        self._unnamed[topic] = self._unnamed.get(topic, 0) + 1 if unnamed else 0
+        new = []
+        for name in found:
+            if UNKNOWN_NODE in name and self._unnamed[topic] < self.unnamed_polls:
+                continue
+            if (name, topic) not in self.seen:
+                self.seen.add((name, topic))
+                new.append(name)
+        return new
+
+
 # ------------------------------------------------------------------------------------------ events
 class EventName(str, enum.Enum):
     """header.frame_id of /pong/event, in the order they happen within one tick."""

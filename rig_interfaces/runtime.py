@@ -56,6 +56,7 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
         if node is not None:
             node.close()
             node.destroy_node()
+            code = code or getattr(node, "exit_code", 0)  # a node that stopped itself on an error says so
         if rclpy.ok():
             rclpy.shutdown()
     return code

@@ -124,3 +124,22 @@ def test_a_file_cut_off_without_its_footer_reads_back_up_to_its_last_flushed_chu
     assert not file_is_complete(str(cut))
     ticks = [int(r.message.position[0]) for r in read_messages(str(cut))]
     assert ticks == list(range(200))  # two flushed chunks; the open third chunk is lost
+
+
+def test_foreign_publishers_are_anyone_but_the_roles_own_node_once():
+    assert c.foreign_publishers(c.CMD_TOPIC, [("/", "agent")]) == []
+    assert c.foreign_publishers(c.CMD_TOPIC, [("/", "agent"), ("/", "agent")]) == ["/agent"]  # a second "agent"
+    assert c.foreign_publishers(c.CMD_TOPIC, [("/", "rogue"), ("/", "agent")]) == ["/rogue"]
+    assert c.foreign_publishers(c.CMD_TOPIC, [("/lab", "agent")]) == ["/lab/agent"]
+    assert c.foreign_publishers(c.CMD_TOPIC, [("/", "cl_bridge")], agent_name="cl_bridge") == []
+    assert c.foreign_publishers(c.STATE_TOPIC, [("/", "agent")]) == ["/agent"]
+
+
+def test_an_unnamed_publisher_is_foreign_only_if_it_stays_unnamed():
+    unnamed = [("_NODE_NAMESPACE_UNKNOWN_", c.UNKNOWN_NODE)]
+    watch = c.ForeignPublisherWatch(unnamed_polls=3)
+    assert watch.observe(c.STATE_TOPIC, unnamed) == [] and watch.observe(c.STATE_TOPIC, unnamed) == []
+    assert watch.observe(c.STATE_TOPIC, [("/", "pong_game")]) == []  # it got its name: the count restarts
+    assert [watch.observe(c.STATE_TOPIC, unnamed) for _ in range(3)][-1] != []
+    assert watch.observe(c.CMD_TOPIC, [("/", "rogue")]) == ["/rogue"]
+    assert watch.observe(c.CMD_TOPIC, [("/", "rogue")]) == []  # reported once

@@ -242,3 +242,23 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_and_a_readable_log(tmp_pa
     assert _nodes_of(proc.pid) == []
     assert file_is_complete(str(out / "session.mcap"))  # the recorder closed its file on the way out
     assert len(read_session_log(str(out / "session.mcap")).episodes) >= 1
+
+
+def test_a_full_disk_gives_one_line_stops_every_node_and_lists_what_was_written(tmp_path):
+    """--out on a 200 KB tmpfs in a private mount namespace: the recorder fills it within seconds."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    probe = subprocess.run(["unshare", "-m", "sh", "-c", f"mount -t tmpfs -o size=200k none {disk}"],
+                           capture_output=True, text=True)
+    if probe.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs in a mount namespace here: {probe.stderr.strip()}")
+    script = (f"mount -t tmpfs -o size=200k none {disk} && exec {sys.executable} -m rig.cli run --episodes 200 "
+              f"--no-progress --out {disk}/run")
+    proc = subprocess.Popen(["unshare", "-m", "sh", "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    out, err = proc.communicate(timeout=180)
+    assert proc.returncode != 0, out
+    assert "Traceback" not in err + out, err
+    lines = [line for line in err.splitlines() if line.startswith("rig run: error:")]
+    assert len(lines) == 1 and "No space left on device" in lines[0] and "written:" in lines[0], err
+    assert _nodes_of(proc.pid) == []
