@@ -64,7 +64,7 @@ def main():
     result = run_graph(cfg, out, progress=False, on_started=on_started, on_progress=on_progress)
     progress["done"] = True
     thread.join(2)
-    rows = [r for r in samples if r.get("recorder")]
+    rows = [r for r in samples if all(r.get(n) for n in pids)]  # while every node was alive
     print(f"session: {args.minutes:g} simulated min, {result.reason}, wall {result.wall_s:.0f} s")
     print(f"{'sim min':>8} " + " ".join(f"{n:>13}" for n in pids))
     step = max(1, len(rows) // 12)
