@@ -9,13 +9,17 @@ from typing import Dict, List, Optional
 
 from pong_game_node.game import Episode
 from recorder.episodes import episodes_from_events, event_record, in_tick_order, stamp_ns
-from recorder.mcap_io import file_is_complete, read_messages
+from recorder.mcap_io import FileCheck, LogReader
 from recorder.metrics import session_metrics
 from rig_interfaces import contract as c
 
 
 @dataclass
 class SessionLog:
+    """What a log holds. counts: the messages read per contract topic; undecodable / unknown_schema: the
+    messages skipped per topic (bytes that are not their schema's CDR, or an event that is not a rig event /
+    a channel that is not a contract topic with its contract type); check: check_file's classification."""
+
     path: str
     complete_file: bool
     episodes: List[Episode]
@@ -23,27 +27,37 @@ class SessionLog:
     end_stats: Optional[Dict[str, float]]  # the game's 'end' event, None if the session did not finish
     config: Dict[str, object]
     diagnostics_per_episode: List[Dict[str, float]] = field(default_factory=list)
+    undecodable: Dict[str, int] = field(default_factory=dict)
+    unknown_schema: Dict[str, int] = field(default_factory=dict)
+    check: Optional[FileCheck] = None
 
     def metrics(self, timing: str = "simulated", aggregation: str = "per-rally") -> dict:
         return session_metrics(self.episodes, timing, aggregation)
 
 
 def read_session_log(path: str) -> SessionLog:
-    """Single pass over the file; decodes events and diagnostics, counts everything."""
+    """Single pass over a complete or truncated log; decodes every message, keeps events and diagnostics.
+
+    Raises LogFileError for a corrupt, empty or non-MCAP file (nothing of a damaged log is analysed)."""
     from mcap.reader import make_reader
 
+    log = LogReader(path)
     counts: Dict[str, int] = {t: 0 for t in c.TOPIC_TYPES}
     events, end_stats = [], None
     diagnostics = []  # (stamp ns of the frame answered, values)
-    for rec in read_messages(path):
-        counts[rec.topic] = counts.get(rec.topic, 0) + 1
+    for rec in log.messages():
         if rec.topic == c.EVENT_TOPIC:
-            events.append(event_record(rec.message))
-            if events[-1][0] == c.EventName.END:
-                end_stats = events[-1][1]
+            event = _rig_event(rec.message)
+            if event is None:  # decodes as a JointState but is no event of the game's: the table cannot use it
+                log.count_undecodable(rec.topic)
+                continue
+            events.append(event)
+            if event[0] == c.EventName.END:
+                end_stats = event[1]
         elif rec.topic == c.DIAGNOSTICS_TOPIC:
             diagnostics.append((stamp_ns(rec.message), dict(zip(rec.message.name, rec.message.position))))
-    complete = file_is_complete(path)
+        counts[rec.topic] += 1
+    complete = log.check.kind == "complete"
     config: Dict[str, object] = {}
     if complete:
         with open(path, "rb") as f:
@@ -52,7 +66,16 @@ def read_session_log(path: str) -> SessionLog:
                     config = {k: _json_or_str(v) for k, v in meta.metadata.items()}
     episodes = episodes_from_events(in_tick_order(events))
     return SessionLog(path, complete, episodes, counts, end_stats, config,
-                      diagnostics_at_episode_ends(diagnostics, episodes))
+                      diagnostics_at_episode_ends(diagnostics, episodes), log.undecodable, log.unknown_schema,
+                      log.check)
+
+
+def _rig_event(msg):
+    """event_record of a /pong/event message, or None if it names no game event or lacks a counter."""
+    kind, values, stamp = event_record(msg)
+    if kind not in c.EVENT_ORDER or not all(math.isfinite(values.get(f, math.nan)) for f in c.EVENT_FIELDS):
+        return None
+    return kind, values, stamp
 
 
 def diagnostics_at_episode_ends(diagnostics, episodes: List[Episode]) -> List[Dict[str, float]]:

@@ -8,12 +8,12 @@ published into the void. Analysis nodes, a recorder or a Foxglove bridge can con
 from __future__ import annotations
 
 import time
-from typing import Iterator, List, NamedTuple, Optional
+from typing import Iterator, List, NamedTuple, Optional, Union
 
 from rclpy.node import Node
 from rclpy.task import Future
 
-from recorder.mcap_io import file_is_complete
+from recorder.mcap_io import LogReader
 from rig_interfaces import contract as c
 from rig_interfaces.qos import rig_qos
 from rig_interfaces.runtime import drain, spin_node
@@ -26,20 +26,13 @@ class RawRecord(NamedTuple):
     data: bytes
 
 
-def raw_records(path: str, topics: Optional[List[str]] = None) -> Iterator[RawRecord]:
-    """Undecoded messages in log-time order (file order for a cut-off file)."""
-    from mcap.reader import NonSeekingReader, SeekingReader
-
-    with open(path, "rb") as f:
-        if file_is_complete(path):
-            it = SeekingReader(f).iter_messages(topics=topics, log_time_order=True)
-        else:
-            it = NonSeekingReader(f, record_size_limit=None).iter_messages(topics=topics, log_time_order=False)
-        try:
-            for schema, channel, message in it:
-                yield RawRecord(channel.topic, schema.name, message.log_time, message.data)
-        except Exception:  # the cut-off end of a killed recorder's file
-            return
+def raw_records(log: Union[str, LogReader], topics: Optional[List[str]] = None) -> Iterator[RawRecord]:
+    """Undecoded messages in log-time order (file order for a cut-off file), each checked to decode as its
+    contract type: undecodable and unknown-schema ones are skipped and counted on the LogReader (pass one to
+    read its counts). A corrupt, empty or non-MCAP file raises LogFileError."""
+    reader = LogReader(log) if isinstance(log, str) else log
+    for rec in reader.messages(topics):
+        yield RawRecord(rec.topic, rec.schema_name, rec.log_time_ns, rec.data)
 
 
 def ros_type(schema_name: str):

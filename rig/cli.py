@@ -145,15 +145,23 @@ def cmd_run(args) -> int:
 
 
 def cmd_analyze(args) -> int:
+    """A complete or truncated log (a one-line warning for the latter) is analysed, exit 0; a corrupt, empty or
+    non-MCAP file is refused with a one-line error, exit 1 (nothing of a damaged log is reported)."""
     from recorder.analysis import format_metrics, read_session_log
+    from recorder.mcap_io import LogFileError, skipped_text
     from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
 
     if not args.mcap.is_file():
         raise SystemExit(f"rig analyze: error: {args.mcap} is not a file")
     try:
         log = read_session_log(str(args.mcap))
-    except Exception as exc:
-        raise SystemExit(f"rig analyze: error: cannot read {args.mcap} as a rig MCAP log: {exc}")
+    except LogFileError as exc:
+        raise SystemExit(f"rig analyze: error: cannot read {exc}")
+    except Exception as exc:  # e.g. events that do not make a session (LogError), an unreadable file
+        raise SystemExit(f"rig analyze: error: cannot read {args.mcap} as a rig MCAP log: "
+                         f"{' '.join(str(exc).split())}")
+    if log.check.kind == "truncated":
+        print(f"rig analyze: warning: {args.mcap}: {log.check.reason}", file=sys.stderr)
     metrics = log.metrics(args.timing, args.aggregation)
     plot = args.plot or args.mcap.with_name("rally_length_from_log.png")
     diag_plot = None
@@ -165,10 +173,15 @@ def cmd_analyze(args) -> int:
                                            title=f"{args.mcap.name}: agent diagnostics from the log")
     if args.json:
         print(json.dumps({"metrics": metrics, "message_counts": log.counts, "complete_file": log.complete_file,
-                          "game_end_statistics": log.end_stats}, indent=2, default=str))
+                          "file": log.check._asdict(), "undecodable": log.undecodable,
+                          "unknown_schema": log.unknown_schema, "game_end_statistics": log.end_stats},
+                         indent=2, default=str))
         return 0
     print(f"{args.mcap}: {'finished' if log.complete_file else 'CUT OFF (read up to its last chunk)'} file, "
           f"{sum(log.counts.values())} messages")
+    skipped = skipped_text(log.undecodable, log.unknown_schema)
+    if skipped:
+        print(f"skipped: {skipped}")
     print(f"rallies: {metrics['episodes']}  hits: {metrics['total_hits']}  timing: {args.timing}  "
           f"aggregation: {args.aggregation}" + (" (the paper's; not per rally)"
                                                 if args.aggregation == "per-minute-mean" else ""))
@@ -197,10 +210,29 @@ def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -
 
 
 def cmd_replay(args) -> int:
+    """The log is read once here, without DDS: a corrupt, empty or non-MCAP file, or one without a rig message,
+    is refused (exit 1) before the node starts; a truncated one, or skipped messages, get a one-line warning."""
+    from recorder.mcap_io import LogFileError, LogReader, skipped_text
+
     if not args.mcap.is_file():
         raise SystemExit(f"rig replay: error: {args.mcap} is not a file")
     if args.rate < 0:
         raise SystemExit("rig replay: error: --rate must be >= 0")
+    try:
+        log = LogReader(str(args.mcap))
+        usable = sum(1 for _ in log.messages())
+    except LogFileError as exc:
+        raise SystemExit(f"rig replay: error: cannot read {exc}")
+    except OSError as exc:
+        raise SystemExit(f"rig replay: error: cannot read {args.mcap}: {exc}")
+    skipped = skipped_text(log.undecodable, log.unknown_schema)
+    if usable == 0:
+        raise SystemExit(f"rig replay: error: {args.mcap}: no rig message to replay"
+                         + (f" (skipped {skipped})" if skipped else ""))
+    if log.check.kind == "truncated":
+        print(f"rig replay: warning: {args.mcap}: {log.check.reason}", file=sys.stderr)
+    if skipped:
+        print(f"rig replay: warning: {args.mcap}: skipping {skipped}", file=sys.stderr)
     return _run_node("recorder.replay", {"path": str(args.mcap.resolve()), "rate": float(args.rate),
                                          "wait_s": float(args.wait)}, args.domain_id, f"replaying {args.mcap}")
 
