@@ -35,7 +35,7 @@ SIM_SOURCES = ("pong_game_node/game.py", "stim_encoder/encoding.py", "agent_node
 # ... and, for a session through the ROS 2 graph, the nodes, the wire and the orchestration too
 GRAPH_SOURCES = ("rig_interfaces/contract.py", "rig_interfaces/dds.py", "rig_interfaces/runtime.py",
                  "rig_interfaces/fastdds_loopback.xml", "pong_game_node/node.py", "pong_game_node/clockwork.py",
-                 "stim_encoder/node.py", "agent_node/node.py", "recorder/node.py", "recorder/mcap_io.py",
+                 "stim_encoder/node.py", "agent_node/node.py", "recorder/node.py", "recorder/mcap_io.py", "recorder/schemas.py",
                  "recorder/episodes.py", "recorder/analysis.py", "rig/orchestrator.py", "rig/session.py")
 
 
