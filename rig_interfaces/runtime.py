@@ -42,7 +42,11 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin_until_future_complete(node.finished)
+        # spin_once in a loop, not spin_until_future_complete: in rclpy 7.1 the latter adds a done-callback
+        # to the future on every callback it runs, so a node's memory grew with every message it handled
+        # (~150 B each: the recorder gained ~110 MB over 120 simulated minutes; bench/bench_recorder_memory.py)
+        while rclpy.ok() and not node.finished.done():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
