@@ -5,6 +5,11 @@
 Samples /proc/<pid>/status VmRSS of every node once a second during one random-agent session (LOCKSTEP, as
 fast as the graph goes) and prints RSS at each sampled simulated minute and the growth from the first minute
 to the last. The goal (issue 8): the recorder grows less than 5 MB over a 120-simulated-minute session.
+
+Measured on a 2-core machine (120 simulated minutes, 100 s wall): recorder 78.7 MB at minute 9, 81.2 MB at
+minute 119 (+4.9 MB from minute 1, most of it while the DDS histories fill); encoder +0.0, agent +0.1, game +2.4
+(its latency samples). Before nodes spun with spin_once (rclpy's spin_until_future_complete adds a callback
+to the future per callback run) the recorder grew ~110 MB over the same session and took 149 s.
 """
 import argparse
 import json
