@@ -19,39 +19,59 @@ chunk indexes is read in file order instead).
 from __future__ import annotations
 
 import io
+import json
 import os
+from pathlib import Path
 from typing import Dict, Iterator, List, NamedTuple, Optional
 
 from mcap.exceptions import EndOfFile
 
 from recorder.mcap_check import KINDS, FileCheck, LogFileError, check_file, file_is_complete, one_line
-from recorder.schemas import ros2msg_schema
+from recorder.schemas import ros2msg_schema, ros_type_name, type_hash
 from rig_interfaces import contract as c
 
 __all__ = ["KINDS", "FileCheck", "LogFileError", "check_file", "file_is_complete"]  # the checker, for readers
 
-class McapRos2Writer:
-    """One MCAP file of ros2-profile messages. Not thread-safe: call from one executor thread."""
+ROS_DISTRO = "jazzy"
+BAG_METADATA = "metadata.yaml"
 
-    def __init__(self, path: str, metadata: Optional[Dict[str, str]] = None) -> None:
+
+class McapRos2Writer:
+    """One MCAP file of ros2-profile messages, laid out as rosbag2 (Jazzy) writes it: one schema per type named
+    pkg/msg/Type, each channel's offered QoS and type hash (RIHS01) in its metadata, and on close a `rosbag2`
+    metadata record (ros_distro, the bag's serialized metadata) and, with `bag=True`, a metadata.yaml beside
+    the file, so its folder is a rosbag2 bag. Not thread-safe: call from one executor thread."""
+
+    def __init__(self, path: str, metadata: Optional[Dict[str, str]] = None, bag: bool = False) -> None:
         from mcap.writer import CompressionType, Writer
 
+        self.path, self.bag = path, bag
         self._file = open(path, "wb")
         self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
         self._writer.start(profile="ros2", library="dishbrain-rig")
         if metadata:
             self._writer.add_metadata("session", {k: str(v) for k, v in metadata.items()})
+        self._schemas: Dict[str, int] = {}
         self._channels: Dict[str, int] = {}
+        self._topics: Dict[str, dict] = {}
         self._sequence: Dict[str, int] = {}
         self.counts: Dict[str, int] = {}
+        self._first_ns: Optional[int] = None
+        self._last_ns = 0
         self.closed = False
 
     def add_channel(self, topic: str, type_name: str, qos_yaml: str) -> None:
-        schema_id = self._writer.register_schema(name=type_name.replace("/msg/", "/"), encoding="ros2msg",
-                                                 data=ros2msg_schema(type_name).encode())
+        type_name = ros_type_name(type_name)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(
+                name=type_name, encoding="ros2msg", data=ros2msg_schema(type_name).encode())
+        meta = {"offered_qos_profiles": qos_yaml}
+        digest = type_hash(type_name)
+        if digest:
+            meta["topic_type_hash"] = digest
         self._channels[topic] = self._writer.register_channel(
-            topic=topic, message_encoding="cdr", schema_id=schema_id,
-            metadata={"offered_qos_profiles": qos_yaml})
+            topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name], metadata=meta)
+        self._topics[topic] = {"type": type_name, "qos": qos_yaml, "hash": digest or ""}
         self._sequence[topic] = 0
         self.counts[topic] = 0
 
@@ -61,6 +81,8 @@ class McapRos2Writer:
                                  sequence=self._sequence[topic])
         self._sequence[topic] += 1
         self.counts[topic] += 1
+        self._first_ns = log_time_ns if self._first_ns is None else min(self._first_ns, log_time_ns)
+        self._last_ns = max(self._last_ns, log_time_ns)
 
     def flush(self) -> None:
         self._writer.flush()
@@ -68,9 +90,57 @@ class McapRos2Writer:
 
     def close(self) -> None:
         if not self.closed:
+            text = bag_metadata_yaml(os.path.basename(self.path), self._topics, self.counts, self._first_ns or 0,
+                                     self._last_ns - (self._first_ns or 0))
+            self._writer.add_metadata("rosbag2", {"ros_distro": ROS_DISTRO, "serialized_metadata": text})
             self._writer.finish()
             self._file.close()
             self.closed = True
+            if self.bag:
+                with open(os.path.join(os.path.dirname(self.path) or ".", BAG_METADATA), "w") as f:
+                    f.write(text)
+
+
+def bag_file(path: Path) -> Path:
+    """The MCAP file of a log given as the file itself or as its bag folder (the file metadata.yaml names, else
+    the folder's only .mcap). Raises FileNotFoundError with a one-line reason."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    if not path.is_dir():
+        raise FileNotFoundError(f"{path} is neither an MCAP file nor a bag folder")
+    meta = path / BAG_METADATA
+    if meta.is_file():
+        for line in meta.read_text().splitlines():
+            name = line.strip()[2:].strip() if line.strip().startswith("- ") else ""
+            if name.endswith(".mcap") and (path / name).is_file():
+                return path / name
+    found = sorted(path.glob("*.mcap"))
+    if len(found) != 1:
+        raise FileNotFoundError(f"{path} holds {len(found)} .mcap files and no metadata.yaml naming one")
+    return found[0]
+
+
+def bag_metadata_yaml(file_name: str, topics: Dict[str, dict], counts: Dict[str, int], start_ns: int,
+                      duration_ns: int) -> str:
+    """rosbag2's bag metadata (format version 9, as Jazzy writes it) for one MCAP file."""
+    def quoted(text: str) -> str:
+        return json.dumps(text)  # a JSON string is a valid YAML double-quoted scalar
+
+    lines = ["rosbag2_bagfile_information:", "  version: 9", "  storage_identifier: mcap",
+             f"  duration:\n    nanoseconds: {duration_ns}",
+             f"  starting_time:\n    nanoseconds_since_epoch: {start_ns}",
+             f"  message_count: {sum(counts.values())}", "  topics_with_message_count:"]
+    for topic, t in topics.items():
+        lines += ["    - topic_metadata:", f"        name: {topic}", f"        type: {t['type']}",
+                  "        serialization_format: cdr", f"        offered_qos_profiles: {quoted(t['qos'])}",
+                  f"        type_description_hash: {t['hash']}", f"      message_count: {counts.get(topic, 0)}"]
+    lines += ["  compression_format: \"\"", "  compression_mode: \"\"", "  relative_file_paths:",
+              f"    - {file_name}", "  files:", f"    - path: {file_name}",
+              f"      starting_time:\n        nanoseconds_since_epoch: {start_ns}",
+              f"      duration:\n        nanoseconds: {duration_ns}", f"      message_count: {sum(counts.values())}",
+              "  custom_data: {}", f"  ros_distro: {ROS_DISTRO}"]
+    return "\n".join(lines) + "\n"
 
 
 class RecordedMessage(NamedTuple):

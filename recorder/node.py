@@ -34,7 +34,7 @@ class RecorderNode(Node):
             ("stop_on_end", False), ("end_quiet_s", 1.0), ("agent_name", c.NodeRole.AGENT.value))}
         self.params = p
         metadata = {k: json.dumps(v) for k, v in self.cfg.to_dict().items()} if p["record_config"] else None
-        self.writer = McapRos2Writer(p["path"], metadata=metadata)
+        self.writer = McapRos2Writer(p["path"], metadata=metadata, bag=p["record_config"])
         self.finished = Future()
         self.bad_input = {}
         self.watch = c.ForeignPublisherWatch(p["agent_name"])

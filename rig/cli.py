@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="rebuild the episode table and metrics from a session's MCAP",
                         description="Read session.mcap alone (finished or cut off), rebuild the per-rally "
                                     "episode table and report the game metrics of minutes 0-5 and 5-20.")
-    an.add_argument("mcap", type=Path, help="a session.mcap written by `rig run`")
+    an.add_argument("mcap", type=Path, help="a session.mcap written by `rig run`, or its folder (a rosbag2 bag)")
     an.add_argument("--timing", default="simulated", choices=("simulated", "paper"),
                     help="place rallies by simulated start time (default) or by the paper's 70-episode "
                          "time-stamping onto 20 minutes")
@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Publish every message of a session.mcap on its recorded topic, raw, in "
                                     "log-time order with its recorded timing divided by --rate, on loopback-only "
                                     "DDS. Join a running graph with --domain-id (e.g. one started by `rig record`).")
-    rp.add_argument("mcap", type=Path)
+    rp.add_argument("mcap", type=Path, help="a session.mcap, or its folder (a rosbag2 bag)")
     rp.add_argument("--rate", type=float, default=1.0, help="speed factor: 1 = recorded timing (default), "
                                                            "10 = ten times faster, 0 = as fast as possible")
     rp.add_argument("--domain-id", type=domain_id, default=None,
@@ -173,8 +173,12 @@ def cmd_analyze(args) -> int:
     from recorder.mcap_io import LogFileError, skipped_text
     from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
 
-    if not args.mcap.is_file():
-        raise SystemExit(f"rig analyze: error: {args.mcap} is not a file")
+    from recorder.mcap_io import bag_file
+
+    try:
+        args.mcap = bag_file(args.mcap)
+    except FileNotFoundError as exc:
+        raise SystemExit(f"rig analyze: error: {exc}")
     try:
         log = read_session_log(str(args.mcap))
     except LogFileError as exc:
@@ -241,8 +245,12 @@ def cmd_replay(args) -> int:
     is refused (exit 1) before the node starts; a truncated one, or skipped messages, get a one-line warning."""
     from recorder.mcap_io import LogFileError, LogReader, skipped_text
 
-    if not args.mcap.is_file():
-        raise SystemExit(f"rig replay: error: {args.mcap} is not a file")
+    from recorder.mcap_io import bag_file
+
+    try:
+        args.mcap = bag_file(args.mcap)
+    except FileNotFoundError as exc:
+        raise SystemExit(f"rig replay: error: {exc}")
     if args.rate < 0:
         raise SystemExit("rig replay: error: --rate must be >= 0")
     try:

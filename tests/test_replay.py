@@ -45,4 +45,4 @@ def test_replaying_a_log_into_the_recorder_yields_the_same_messages_in_the_same_
 def test_replay_cli_refuses_a_missing_file(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rig.cli", "replay", str(tmp_path / "nope.mcap")],
                        capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
-    assert r.returncode != 0 and "is not a file" in r.stderr
+    assert r.returncode != 0 and "is neither an MCAP file nor a bag folder" in r.stderr
