@@ -113,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     from rig.experiment_cli import add_parsers as add_experiment_parsers
 
     add_experiment_parsers(sub)
+    from rig.animate_cli import add_parsers as add_animate_parsers
+
+    add_animate_parsers(sub)
     return parser
 
 
@@ -303,10 +306,11 @@ def cmd_info(args) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    from rig.animate_cli import COMMANDS as ANIMATE_COMMANDS
     from rig.experiment_cli import COMMANDS as EXPERIMENT_COMMANDS
 
     commands = {"run": cmd_run, "analyze": cmd_analyze, "replay": cmd_replay, "record": cmd_record,
-                "info": cmd_info, **EXPERIMENT_COMMANDS}
+                "info": cmd_info, **EXPERIMENT_COMMANDS, **ANIMATE_COMMANDS}
     return commands[args.command](args)
 
 

@@ -1,0 +1,63 @@
+"""`rig animate`: a short GIF of a session's field, paddle, ball and lit electrodes, from its log alone.
+
+Wired into rig/cli.py: `add_parsers(sub)` in build_parser, COMMANDS in main's table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rig.argtypes import positive_float
+
+
+def _non_negative_float(text: str) -> float:
+    v = positive_float(text) if text.strip() not in ("0", "0.0") else 0.0
+    return v
+
+
+def add_parsers(sub) -> None:
+    an = sub.add_parser("animate", help="a short GIF of the field, paddle, ball and lit electrodes, from a log",
+                        description="Draw a stretch of a session from its log alone: the field, the paddle and "
+                                    "the ball of each tick, and the electrodes stimulated at it (grey = silent; "
+                                    "blue = sensory/proprioceptive, brighter = higher rate; green = hit "
+                                    "feedback; red = miss feedback). Writes a GIF (or .mp4 with ffmpeg).")
+    an.add_argument("mcap", type=Path, help="a session.mcap, or its folder")
+    an.add_argument("--minute", type=_non_negative_float, default=0.0, metavar="M",
+                    help="start at this simulated minute (default 0)")
+    an.add_argument("--seconds", type=positive_float, default=10.0, metavar="S",
+                    help="simulated seconds to draw (default 10: ~170 ticks)")
+    an.add_argument("--speed", type=positive_float, default=1.0, help="1 = the rig's pace (default), 2 = twice")
+    an.add_argument("--out", type=Path, default=None,
+                    help="output file (default <log stem>_minute<M>.gif beside the log)")
+    if isinstance(sub.metavar, str) and sub.metavar.startswith("{") and sub.metavar.endswith("}"):
+        sub.metavar = sub.metavar[:-1] + ",animate}"
+
+
+def cmd_animate(args) -> int:
+    from recorder.analysis import read_session_log
+    from recorder.animate import animate
+    from recorder.mcap_io import LogFileError, bag_file
+
+    try:
+        path = bag_file(args.mcap)
+        log = read_session_log(str(path))
+    except (FileNotFoundError, LogFileError) as exc:
+        raise SystemExit(f"rig animate: error: {exc}")
+    cfg = log.config or {}
+    tick_s = float(cfg.get("tick_s", 0.06))
+    out = args.out or path.with_name(f"{path.stem}_minute{args.minute:g}.gif")
+    title = (f"{cfg.get('agent', path.name)} {json.dumps(cfg.get('agent_params') or {}) if cfg.get('agent_params') else ''}"
+             f" seed {cfg.get('seed', '?')}, {cfg.get('condition', '')}").strip()
+    try:
+        n = animate(str(path), str(out), args.minute, args.seconds, tick_s, args.speed, title=title)
+    except OSError as exc:
+        raise SystemExit(f"rig animate: error: cannot write {out}: {exc.strerror or exc}")
+    if n is None:
+        raise SystemExit(f"rig animate: error: {path} holds no tick in minutes {args.minute:g} to "
+                         f"{args.minute + args.seconds / 60:g}")
+    print(f"animation: {out} ({n} ticks from minute {args.minute:g})")
+    return 0
+
+
+COMMANDS = {"animate": cmd_animate}
