@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import json
 import math
 import platform
@@ -18,7 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Dict, Iterable, List
+from typing import Optional, TYPE_CHECKING, Dict, Iterable, List
 
 from agent_node.agents.model import nte
 from experiment.cache import DIAG_KEYS, ROOT, SIM_SOURCES, as_float, cache_path, canonical, read_cache, write_atomic
@@ -102,6 +103,23 @@ def _write_csv(path: Path, columns, rows: Iterable[dict]) -> None:
         # repr: the shortest text that reads back as the same float, so a table round-trips exactly
         w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     write_atomic(path, buf.getvalue())
+    write_parquet_beside(path)
+
+
+def write_parquet_beside(csv_path: Path) -> Optional[Path]:
+    """The same table as Parquet (name.parquet beside name.csv) for pandas / polars users, where pyarrow is
+    installed (extra `parquet`); None where it is not. Written from the CSV just written, so the two always
+    hold the same rows; atomically, like the CSV."""
+    try:
+        import pyarrow.csv as pacsv
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
+    out = csv_path.with_suffix(".parquet")
+    tmp = out.with_name(f".{out.name}.tmp")
+    pq.write_table(pacsv.read_csv(csv_path), tmp)
+    os.replace(tmp, out)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- reading back

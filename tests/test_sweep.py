@@ -271,3 +271,15 @@ def test_ctrl_c_keeps_finished_sessions_and_a_rerun_resumes(tmp_path):
     rerun = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
     assert f"{80 - done} computed, {done} from cache, 0 failed" in rerun.stdout
+
+
+def test_tables_come_as_parquet_too_with_the_same_rows(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    run_sweep(spec(), tmp_path, runner=run_session, jobs=1)
+    for name in ("rallies", "diagnostics", "sessions"):
+        csv_rows = read_table(tmp_path / f"{name}.csv")
+        table = pq.read_table(tmp_path / f"{name}.parquet").to_pylist()
+        assert len(table) == len(csv_rows) > 0
+        assert [r["seed"] for r in table] == [r["seed"] for r in csv_rows]
+    rallies = pq.read_table(tmp_path / "rallies.parquet").to_pylist()
+    assert [r["hits"] for r in rallies] == [r["hits"] for r in read_table(tmp_path / "rallies.csv")]
