@@ -190,9 +190,12 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
                 mismatched.append(child.name)
             elif report.status == Status.FOREIGN:
                 foreign.append(f"{report.foreign[0]} on {report.foreign[1]}")
-            elif report.status == Status.PROGRESS:
-                bar.update(report.counters["episodes"] if cfg.episodes else report.counters["tick"])
-                if on_progress:
+            elif report.status in (Status.PROGRESS, Status.OVER):
+                # rallies or ticks done; the tick count moves the line on every tick in REALTIME
+                done = report.counters["episodes"] if cfg.episodes else report.counters["tick"]
+                bar.update(total if report.status == Status.OVER else done,
+                           extra=f"tick {report.counters['tick']}" if cfg.episodes else "")
+                if on_progress and report.status == Status.PROGRESS:
                     on_progress(report.counters["episodes"])
 
         children: Dict[str, _Child] = {}
