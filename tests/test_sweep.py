@@ -250,6 +250,7 @@ CLI = ("import argparse, sys\n"
        "e.add_parsers(sub); a = p.parse_args(sys.argv[1:]); sys.exit(e.COMMANDS[a.command](a))\n")
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_sessions_and_a_rerun_resumes(tmp_path):
     import signal
     import time
