@@ -1,11 +1,54 @@
-"""Figures from an episode table: rally length over the session (PNG)."""
+"""Figures from an episode table: rally length over the session and the agent's diagnostics (PNG).
+
+Read at a glance: every rally is a stem with its hit count on top, aces (0-hit rallies) are red crosses on the
+zero line, dashed lines mark minutes 5 and 20 (the paper's windows 0-5 and 5-20), hit axes have whole-number
+ticks, legends sit below the axes (never over the data) and the title names the session (`session_title`).
+"""
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Mapping, Optional, Sequence
 
 from pong_game_node.game import Episode
 from agent_node.agents.model import nte
 from recorder.metrics import start_minutes
+
+WINDOW_MARKS = (5.0, 20.0)  # the ends of the paper's windows 0-5 and 5-20
+
+
+def session_title(config: Optional[Mapping[str, object]], *, via: str = "", mode: str = "", timing: str = "",
+                  fallback: str = "") -> str:
+    """'cfl (memory=3), seed 3, stimulus [in-process, lockstep; paper timing]' from a session's configuration
+    (SessionConfig.to_dict() or a log's session metadata); `fallback` (e.g. the file name) when it has no agent."""
+    config = config or {}
+    extra = ", ".join(x for x in (via, mode, f"{timing} timing" if timing else "") if x)
+    if not config.get("agent"):
+        return " ".join(x for x in (fallback or "session", f"[{extra}]" if extra else "") if x)
+    params = config.get("agent_params") or {}
+    if isinstance(params, Mapping):
+        params = ", ".join(f"{k}={v}" for k, v in sorted(params.items()))
+    head = f"{config['agent']}" + (f" ({params})" if params else "")
+    parts = [head]
+    if config.get("seed") is not None:
+        parts.append(f"seed {config['seed']}")
+    if config.get("condition"):
+        parts.append(str(config["condition"]))
+    return ", ".join(parts) + (f" [{extra}]" if extra else "")
+
+
+def _mark_windows(ax, minutes) -> None:
+    """Dashed lines at minutes 5 and 20 (those within or near the data), labelled at the top of the axes."""
+    from matplotlib.transforms import blended_transform_factory
+
+    right = max(minutes) if len(minutes) else 0.0
+    trans = blended_transform_factory(ax.transData, ax.transAxes)
+    for m in WINDOW_MARKS:
+        if m <= right + 0.5 or m == WINDOW_MARKS[0]:
+            ax.axvline(m, color="grey", ls="--", lw=1, zorder=0)
+            ax.text(m, 1.01, f"{m:g} min", transform=trans, color="grey", ha="center", va="bottom", fontsize=8)
+
+
+def _legend_below(ax, ncol: int = 3) -> None:
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=ncol, fontsize=8, frameon=False)
 
 
 def plot_rally_lengths(episodes: Sequence[Episode], path: str, title: str = "", timing: str = "simulated") -> str:
@@ -14,23 +57,32 @@ def plot_rally_lengths(episodes: Sequence[Episode], path: str, title: str = "", 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.ticker import MaxNLocator
 
     minutes = np.array(start_minutes(episodes, timing))
     hits = np.array([e.hits for e in episodes], dtype=float)
-    fig, ax = plt.subplots(figsize=(8, 3.6), dpi=110)
-    ax.bar(minutes, hits, width=0.15, color="#4c72b0", label="hits in the rally")
+    aces = hits == 0
+    fig, ax = plt.subplots(figsize=(8, 4.0), dpi=110)
+    ax.vlines(minutes[~aces], 0, hits[~aces], color="#4c72b0", lw=1.2)
+    ax.plot(minutes[~aces], hits[~aces], "o", ms=4, color="#4c72b0",
+            label=f"rally with hits ({int((~aces).sum())})")
+    ax.plot(minutes[aces], hits[aces], "x", ms=6, mew=1.5, color="#c44e52", clip_on=False, zorder=3,
+            label=f"ace, 0 hits ({int(aces.sum())})")
     if len(hits) >= 5:
         k = 5
         running = np.convolve(hits, np.ones(k) / k, mode="valid")
-        ax.plot(minutes[k - 1:], running, color="#dd8452", lw=2, label=f"mean of the last {k} rallies")
-    ax.axvline(5.0, color="grey", ls="--", lw=1)
-    ax.text(5.1, ax.get_ylim()[1] * 0.92, "5 min", color="grey")
+        ax.plot(minutes[k - 1:], running, color="#dd8452", lw=2, alpha=0.85, label=f"mean of the last {k} rallies")
+    top = max(1.0, float(hits.max()) if len(hits) else 1.0)
+    ax.set_ylim(-0.35, top * 1.08 + 0.2)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.axhline(0, color="k", lw=0.5, zorder=0)
+    _mark_windows(ax, minutes)
     ax.set_xlabel(f"rally start (min, {timing} time)")
     ax.set_ylabel("rally length (hits)")
-    ax.set_title(title or "Rally length over the session")
-    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(title or "Rally length over the session", pad=16, fontsize=10)
+    _legend_below(ax)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -63,28 +115,30 @@ def plot_agent_diagnostics(diagnostics: Sequence[dict], episodes: Sequence[Episo
     panels = (1 if has(gamma) else 0) + (1 if te else 0)
     if panels == 0:
         return None
-    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 3.4), dpi=110, squeeze=False)
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 3.8), dpi=110, squeeze=False)
     ax_iter = iter(axes[0])
     if has(gamma):
         ax = next(ax_iter)
-        ax.plot(minutes, gamma, marker=".", color="#c44e52")
+        ax.plot(minutes, gamma, marker=".", color="#c44e52", label="Gamma")
         # log scale as in the paper; symlog when Gamma reaches 0 (e.g. the clipped compatibility option)
         ax.set_yscale("log" if min(g for g in gamma if g == g) > 0 else "symlog", **(
             {} if min(g for g in gamma if g == g) > 0 else {"linthresh": 1e-3}))
+        _mark_windows(ax, minutes)
         ax.set_xlabel(f"rally start (min, {timing} time)")
         ax.set_ylabel("Gamma (risk) at the rally's end")
-        ax.set_title("CFL risk Gamma (log scale)")
+        ax.set_title("CFL risk Gamma (log scale)", pad=14, fontsize=9)
     if te:
         ax = next(ax_iter)
         for k, values in te.items():
-            ax.plot(minutes, nte(values), marker=".",
-                    label=f"NTE({k.upper()})")
+            ax.plot(minutes, nte(values), marker=".", label=f"NTE({k.upper()})")
+        ax.set_ylim(-0.05, 1.1)  # NTE is in [0, 1] by construction (max-normalised)
+        _mark_windows(ax, minutes)
         ax.set_xlabel(f"rally start (min, {timing} time)")
         ax.set_ylabel("normalised total entropy")
-        ax.set_title("NTE = TE / max over the session")
-        ax.legend(fontsize=8)
-    fig.suptitle(title or "Agent diagnostics")
+        ax.set_title("NTE = TE / max over the session", pad=14, fontsize=9)
+        _legend_below(ax)
+    fig.suptitle(title or "Agent diagnostics", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -171,7 +171,7 @@ def cmd_analyze(args) -> int:
     non-MCAP file is refused with a one-line error, exit 1 (nothing of a damaged log is reported)."""
     from recorder.analysis import format_metrics, read_session_log
     from recorder.mcap_io import LogFileError, skipped_text
-    from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
+    from recorder.plots import plot_agent_diagnostics, plot_rally_lengths, session_title
 
     from recorder.mcap_io import bag_file
 
@@ -189,20 +189,27 @@ def cmd_analyze(args) -> int:
     if log.check.kind == "truncated":
         print(f"rig analyze: warning: {args.mcap}: {log.check.reason}", file=sys.stderr)
     metrics = log.metrics(args.timing, args.aggregation)
-    plot = args.plot or args.mcap.with_name("rally_length_from_log.png")
+    # one PNG pair per log: <stem>_rally_length.png and <stem>_agent.png beside it, so two logs of one folder
+    # never overwrite each other's figures (--plot P names the first; the second is P's stem + "_agent.png")
+    stem = args.mcap.stem
+    plot = args.plot or args.mcap.with_name(f"{stem}_rally_length.png")
+    agent_plot = (plot.with_name(plot.stem + "_agent.png") if args.plot
+                  else args.mcap.with_name(f"{stem}_agent.png"))
+    title = session_title(log.config, via="from the log", timing=args.timing, fallback=args.mcap.name)
     diag_plot = None
     if log.episodes:
-        plot_rally_lengths(log.episodes, str(plot), timing=args.timing,
-                           title=f"{args.mcap.name} ({args.timing} timing)")
-        diag_plot = plot_agent_diagnostics(log.diagnostics_per_episode, log.episodes,
-                                           str(plot.with_name(plot.stem + "_agent.png")), timing=args.timing,
-                                           title=f"{args.mcap.name}: agent diagnostics from the log")
+        plot_rally_lengths(log.episodes, str(plot), timing=args.timing, title=title)
+        diag_plot = plot_agent_diagnostics(log.diagnostics_per_episode, log.episodes, str(agent_plot),
+                                           timing=args.timing, title=f"{title}: agent diagnostics")
     if args.json:
         print(json.dumps({"metrics": metrics, "message_counts": log.counts, "complete_file": log.complete_file,
                           "file": log.check._asdict(), "undecodable": log.undecodable,
                           "unknown_schema": log.unknown_schema, "game_end_statistics": log.end_stats},
                          indent=2, default=str))
         return 0
+    print(f"timing: {args.timing}" + (" (the default of `rig analyze`; `rig report` defaults to paper: "
+                                      "--timing paper to match it)" if args.timing == "simulated" else
+                                      " (as `rig report` by default)"))
     print(f"{args.mcap}: {'finished' if log.complete_file else 'CUT OFF (read up to its last chunk)'} file, "
           f"{sum(log.counts.values())} messages")
     skipped = skipped_text(log.undecodable, log.unknown_schema)

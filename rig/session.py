@@ -17,7 +17,7 @@ from typing import NamedTuple, Optional
 
 from recorder.analysis import format_metrics, read_session_log
 from recorder.metrics import session_metrics
-from recorder.plots import plot_agent_diagnostics, plot_rally_lengths
+from recorder.plots import plot_agent_diagnostics, plot_rally_lengths, session_title
 from rig.loop import run_session
 from rig.orchestrator import run_graph
 from rig_interfaces.config import SessionConfig
@@ -64,10 +64,10 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
     if ticks:
         report["ticks_per_s_wall"] = round(ticks / result.wall_s, 1)
     if episodes:
-        plot_rally_lengths(episodes, str(out_dir / "rally_length.png"),
-                           title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (graph, {mode})")
+        title = session_title(cfg.to_dict(), via="graph", mode=mode)
+        plot_rally_lengths(episodes, str(out_dir / "rally_length.png"), title=title)
         plot_agent_diagnostics(log.diagnostics_per_episode, episodes, str(out_dir / "agent_diagnostics.png"),
-                               title=f"{cfg.agent} {cfg.agent_params or ''}, seed {cfg.seed}: from the log")
+                               title=f"{title}: agent diagnostics from the log")
     _write_report(out_dir, report)
     return report
 
@@ -85,7 +85,7 @@ def run_inprocess_session(cfg: SessionConfig, out_dir: Path) -> dict:
               "metrics_paper_timing": session_metrics(result.episodes, timing="paper")}
     if result.episodes:
         plot_rally_lengths(result.episodes, str(out_dir / "rally_length.png"),
-                           title=f"{cfg.agent}, seed {cfg.seed}, {cfg.condition} (in-process)")
+                           title=session_title(cfg.to_dict(), via="in-process", mode="lockstep"))
     _write_report(out_dir, report)
     return report
 
@@ -97,9 +97,14 @@ def summary_text(report: dict, out_dir: Path) -> str:
              f"status:  {session_status(report)} - {report['status']}"]
     m = report.get("metrics")
     if m:
-        lines.append(f"rallies: {m['episodes']}  hits: {m['total_hits']}  simulated: {m['session_minutes']:.1f} min"
+        lines.append(f"hits: {m['total_hits']}  simulated: {m['session_minutes']:.1f} min"
                      f"  wall: {report['wall_s']:.1f} s" + (f"  ({report['ticks_per_s_wall']:.0f} ticks/s)"
                                                         if "ticks_per_s_wall" in report else ""))
+        lines.append(rally_accounting(m) + "; the table's windows")
+        paper = report.get("metrics_paper_timing")
+        if paper:
+            lines.append(" " * len("rallies: ") + rally_accounting(paper)[len("rallies: "):]
+                         + "; rally i of N at i*20/N min, as `rig report` places them")
         lines.append(format_metrics(m))
     if report.get("log_matches_game_counters") is not None:
         lines.append(f"MCAP episode table equals the game's own counters: {report['log_matches_game_counters']}")
@@ -122,6 +127,14 @@ def summary_text(report: dict, out_dir: Path) -> str:
     lines.append(f"outputs: {out_dir}/ (" + ", ".join(
         p.name for p in sorted(out_dir.iterdir()) if p.is_file()) + ")")
     return "\n".join(lines)
+
+
+def rally_accounting(m: dict) -> str:
+    """Where every rally went: 'rallies: 70 = 16 in 0-5 + 48 in 5-20 + 6 after 20 min (simulated timing)'."""
+    w = m["windows"]
+    inside = " + ".join(f"{s['rallies']} in {name}" for name, s in w.items())
+    return (f"rallies: {m['episodes']} = {inside} + {m['rallies_after_20_min']} after 20 min "
+            f"({m['timing']} timing)")
 
 
 def session_status(report: dict) -> str:
