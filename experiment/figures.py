@@ -31,25 +31,59 @@ def _plt():
     return plt
 
 
-def fig_boxes(per, box, metric: str, path: Path, label: str) -> None:
+def _integer_ticks():
+    """Whole-number ticks for axes that count (episodes, hits)."""
+    from matplotlib.ticker import MaxNLocator
+
+    return MaxNLocator(integer=True)
+
+
+def shown_range_top(boxes: List[List[float]], bio_tops: List[float]) -> float:
+    """The top of the box plots' value axis: the highest upper whisker (Tukey: the largest value within
+    Q3 + 1.5 IQR) over the simulated groups' boxes and the biological boxes' maxima, plus 15 % headroom (room for the arrows).
+
+    Every box and whisker fits; only fliers above it (e.g. a few endless-rally sessions at ~18 hits while the
+    boxes sit below 2.5) are left off the axis and drawn as arrows at its top with a count."""
+    tops = list(bio_tops)
+    for vals in boxes:
+        if vals:
+            q1, q3 = np.percentile(vals, [25, 75])
+            tops.append(max(v for v in vals if v <= q3 + 1.5 * (q3 - q1)))
+    if not tops:
+        return 1.0
+    top = max(tops)
+    return top * 1.15 if top > 0 else 1.0
+
+
+def fig_boxes(per, box, metric: str, path: Path, label: str) -> int:
+    """Box plots of one metric per group and window; returns how many session values lie above the shown range
+    (drawn as arrows at the axis top, and counted in the figure: 'n beyond the axis')."""
     plt = _plt()
     groups = list(per)
-    fig, ax = plt.subplots(figsize=(max(8, 0.9 * (len(groups) + 3)), 4.5))
+    fig, ax = plt.subplots(figsize=(max(8, 0.9 * (len(groups) + 3)) + 2.2, 4.5))
     pos, ticks, names = 0.0, [], []
     colours = {"0-5": "#9ecae1", "5-20": "#3182bd"}
+    sim = {(g, w): [v for v in per[g][metric][w] if math.isfinite(v)] for g in groups for w in WINDOWS}
+    bio = {(g, w): box.get((g, w, metric)) for g in BIO_GROUPS for w in WINDOWS}
+    top = shown_range_top(list(sim.values()), [s["max"] for s in bio.values() if s])
+    if metric.startswith("percent_"):
+        top = min(top, 105.0)
+    beyond = []  # (x, value) of every session value above the shown range
     for g in groups:
         for j, w in enumerate(WINDOWS):
-            vals = [v for v in per[g][metric][w] if math.isfinite(v)]
+            vals = sim[(g, w)]
+            x = pos + 0.4 * j
             if vals:
-                bp = ax.boxplot([vals], positions=[pos + 0.4 * j], widths=0.35, patch_artist=True,
+                bp = ax.boxplot([vals], positions=[x], widths=0.35, patch_artist=True,
                                 showfliers=True, flierprops={"markersize": 2})
                 bp["boxes"][0].set_facecolor(colours[w])
+                beyond += [(x, v) for v in vals if v > top]
         ticks.append(pos + 0.2)
         names.append(g)
         pos += 1.0
     for g in BIO_GROUPS:
         for j, w in enumerate(WINDOWS):
-            s = box.get((g, w, metric))
+            s = bio[(g, w)]
             if s:
                 bx = ax.bxp([{"whislo": s["min"], "q1": s["lower"], "med": s["median"], "q3": s["upper"],
                               "whishi": s["max"], "mean": s["mean"], "label": g}], positions=[pos + 0.4 * j],
@@ -59,6 +93,17 @@ def fig_boxes(per, box, metric: str, path: Path, label: str) -> None:
         ticks.append(pos + 0.2)
         names.append(f"{g}\n(data)")
         pos += 1.0
+    bottom = min([0.0] + [v for vals in sim.values() for v in vals] + [s["min"] for s in bio.values() if s])
+    ax.set_ylim(bottom - 0.03 * (top - bottom), top)
+    by_x: Dict[float, List[float]] = {}
+    for x, v in beyond:
+        by_x.setdefault(x, []).append(v)
+    for x, vs in by_x.items():
+        # an arrow at the axis top per box with values off the axis, with how many and the largest
+        ax.annotate("", xy=(x, top), xytext=(x, top - 0.1 * (top - bottom)),
+                    arrowprops={"arrowstyle": "-|>", "color": "#d62728", "lw": 1.5}, annotation_clip=False)
+        ax.text(x, top + 0.01 * (top - bottom), f"{len(vs)} up to {max(vs):.3g}", ha="center", va="bottom",
+                fontsize=6, color="#d62728", clip_on=False)
     ax.axvline(len(groups) - 0.3, color="grey", lw=0.8, ls=":")
     ax.set_xticks(ticks)
     ax.set_xticklabels(names, rotation=45, ha="right", fontsize=8)
@@ -66,13 +111,18 @@ def fig_boxes(per, box, metric: str, path: Path, label: str) -> None:
     from matplotlib.patches import Patch
 
     ax.legend(handles=[Patch(facecolor=colours[w], label=f"minutes {w}") for w in WINDOWS] +
-              [Patch(facecolor="white", hatch="//", edgecolor="k", label="Kagan et al. 2022 (digitised)")],
-              fontsize=7, loc="upper left")
+              [Patch(facecolor="white", hatch="//", edgecolor="k", label="Kagan et al. 2022\n(digitised)")],
+              fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    note = (f"{len(beyond)} session value{'s' if len(beyond) != 1 else ''} beyond the axis (> {top:.3g}): "
+            f"red arrows, count and max per box" if beyond else "every session value is within the axis")
+    ax.text(1.01, 0.0, note, transform=ax.transAxes, fontsize=7, va="bottom", ha="left", wrap=True,
+            color="#d62728" if beyond else "grey")
     ax.set_title(f"{METRIC_LABEL[metric]}: minutes 0-5 vs 5-20 per group\n{label}; hatched: biological data "
-                 f"(aggregation as in the source figure)", fontsize=9)
+                 f"(aggregation as in the source figure); n beyond the axis: {len(beyond)}", fontsize=9, pad=12)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return len(beyond)
 
 
 def fig_relative(rows: List[dict], path: Path, label: str) -> None:
@@ -179,8 +229,9 @@ def fig_gamma(sweep: dict, path: Path) -> bool:
     ax.set_ylabel("Gamma (risk), mean +- SEM over sessions")
     ax.set_title("CFL groups: Gamma at the last act of each rally, mean +- SEM over sessions (log scale)\n"
                  "a band below the axis floor runs off it; means of 0 are not drawn", fontsize=9)
+    ax.xaxis.set_major_locator(_integer_ticks())
     if drawn:
-        ax.legend(fontsize=7, ncol=2)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -207,8 +258,9 @@ def fig_nte(sweep: dict, path: Path) -> bool:
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("episode (rally) of the session")
         ax.set_ylabel("NTE = TE / max TE of the session")
+        ax.xaxis.set_major_locator(_integer_ticks())
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=4, frameon=False)
     fig.suptitle("Normalised total entropy at the last act of each rally, mean +- SEM over sessions", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
