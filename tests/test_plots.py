@@ -1,0 +1,90 @@
+"""Figures and summaries a scientist reads at a glance: every rally accounted for, one figure per log, an axis
+that shows the boxes and says how many values lie beyond it."""
+import hashlib
+import random
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from experiment.figures import fig_boxes, shown_range_top
+from experiment.report import WINDOWS
+from recorder.plots import plot_rally_lengths, session_title
+from rig.session import run_inprocess_session, summary_text
+from rig_interfaces.config import SessionConfig
+from tests.test_layers import write_event_log
+
+ROOT = Path(__file__).resolve().parents[1]
+ACCOUNT = re.compile(r"(\d+) = (\d+) in 0-5 \+ (\d+) in 5-20 \+ (\d+) after 20 min \((\w+) timing\)")
+
+
+def test_the_summary_accounts_for_every_rally_past_minute_20(tmp_path):
+    # random, seed 3, 70 rallies: the session runs to ~22 simulated minutes, so some rallies start after 20
+    report = run_inprocess_session(SessionConfig(seed=3, agent="random", episodes=70), tmp_path)
+    text = summary_text(report, tmp_path)
+    found = {m.group(5): tuple(int(m.group(i)) for i in range(1, 5)) for m in ACCOUNT.finditer(text)}
+    assert set(found) == {"simulated", "paper"}, text
+    for timing, (total, early, late, after) in found.items():
+        assert total == 70 and early + late + after == total, (timing, text)
+    assert found["simulated"][3] == report["metrics"]["rallies_after_20_min"] > 0
+    assert found["paper"][3] == 0  # the paper's stamping puts rally i of N at i*20/N min: none after 20
+    assert re.search(r"^rallies: 70 = .*simulated timing", text, re.M)  # the table's timing comes first
+
+
+def test_analyze_writes_one_figure_per_log_in_a_shared_folder(tmp_path):
+    a = write_event_log(tmp_path / "a.mcap", rallies_hits=(2, 0))
+    b = write_event_log(tmp_path / "b.mcap", rallies_hits=(1, 0, 3))
+
+    def analyze(log):
+        r = subprocess.run([sys.executable, "-m", "rig.cli", "analyze", str(log)], capture_output=True, text=True,
+                           cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        return r.stdout
+
+    out_a = analyze(a)
+    assert out_a.splitlines()[0].startswith("timing: simulated")
+    digest_a = hashlib.sha256((tmp_path / "a_rally_length.png").read_bytes()).hexdigest()
+    out_b = analyze(b)
+    assert f"plot: {tmp_path / 'b_rally_length.png'}" in out_b
+    assert (tmp_path / "b_rally_length.png").read_bytes()[:4] == b"\x89PNG"
+    assert hashlib.sha256((tmp_path / "a_rally_length.png").read_bytes()).hexdigest() == digest_a
+    assert not (tmp_path / "rally_length_from_log.png").exists()
+
+
+def test_titles_name_the_session_or_fall_back_to_the_file():
+    cfg = SessionConfig(seed=7, agent="cfl", agent_params={"memory": 3}, episodes=5).to_dict()
+    assert session_title(cfg, via="in-process", mode="lockstep") == "cfl (memory=3), seed 7, stimulus [in-process, lockstep]"
+    assert session_title({}, timing="paper", fallback="x.mcap") == "x.mcap [paper timing]"
+
+
+def test_box_plot_axis_shows_the_boxes_and_counts_the_values_beyond_it(tmp_path):
+    rng = random.Random(1)
+    per = {g: {"average_rally_length": {w: [rng.uniform(0.5, 2.3) for _ in range(20)] for w in WINDOWS}}
+           for g in ("random", "CFL-4", "DP-5")}
+    assert fig_boxes(per, {}, "average_rally_length", tmp_path / "plain.png", "test") == 0
+    per["CFL-4"]["average_rally_length"]["5-20"] += [17.8, 12.0]  # endless-rally sessions
+    per["DP-5"]["average_rally_length"]["5-20"] += [18.3]
+    top = shown_range_top([v for g in per.values() for v in g["average_rally_length"].values()], [])
+    assert 2.3 < top < 3.0
+    assert fig_boxes(per, {}, "average_rally_length", tmp_path / "endless.png", "test") == 3
+    assert (tmp_path / "endless.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_rally_length_plot_has_integer_ticks_and_visible_aces(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pong_game_node.game import Episode
+
+    eps = [Episode(i, 0, 0, 60.0 * i / 3, 60.0 * (i + 1) / 3, h) for i, h in enumerate([0, 2, 0, 1, 0, 3, 0, 0])]
+    seen = {}
+    monkeypatch.setattr(plt, "close", lambda fig: seen.setdefault("fig", fig))
+    plot_rally_lengths(eps, str(tmp_path / "r.png"), title="t")
+    ax = seen["fig"].axes[0]
+    assert all(float(t).is_integer() for t in ax.get_yticks())
+    assert ax.get_ylim()[0] < 0  # room below the zero line: aces are drawn, not zero-height bars
+    aces = [ln for ln in ax.get_lines() if ln.get_label().startswith("ace")]
+    assert len(aces) == 1 and len(aces[0].get_xdata()) == 5 and set(aces[0].get_ydata()) == {0}
+    assert ax.get_legend() is not None and ax.get_legend().get_bbox_to_anchor().y0 < ax.bbox.y0  # below the axes
