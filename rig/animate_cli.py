@@ -4,7 +4,6 @@ Wired into rig/cli.py: `add_parsers(sub)` in build_parser, COMMANDS in main's ta
 """
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 

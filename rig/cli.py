@@ -80,8 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "episode table and report the game metrics of minutes 0-5 and 5-20.")
     an.add_argument("mcap", type=Path, help="a session.mcap written by `rig run`, or its folder (a rosbag2 bag)")
     an.add_argument("--timing", default="simulated", choices=("simulated", "paper"),
-                    help="place rallies by simulated start time (default) or by the paper's 70-episode "
-                         "time-stamping onto 20 minutes")
+                    help="place rallies by simulated start time (default; named on the first line of the output: "
+                         "`rig report` defaults to paper) or by the paper's 70-episode time-stamping onto 20 minutes")
     an.add_argument("--aggregation", default="per-rally", choices=("per-rally", "per-minute-mean"),
                     help="per-rally means (default) or the paper's mean of per-minute means")
     an.add_argument("--plot", type=Path, default=None, help="PNG of rally length over time (default beside the log)")

@@ -158,6 +158,8 @@ def cmd_report(args) -> int:
         path = write_report(args.dir, timing=args.timing, aggregation=args.aggregation)
     except ReportError as exc:
         raise SystemExit(f"rig report: error: {exc}")
+    print(f"timing: {args.timing} ({'the default of `rig report`; ' if args.timing == 'paper' else ''}"
+          f"`rig analyze` defaults to simulated), aggregation: {args.aggregation}")
     print(f"report: {path}")
     print(f"figures: {path.parent / ('figures' + path.stem[len('report'):])}/")
     return 0
