@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import math
 import os
@@ -22,11 +23,12 @@ from typing import Optional
 
 from rig_interfaces.config import SessionConfig
 
-ROOT = Path(__file__).resolve().parents[1]  # the repository: experiment/..
+ROOT = Path(__file__).resolve().parents[1]  # the repository (experiment/..); in an installed wheel, site-packages
 CACHE_FORMAT = 1  # bump when the cache entry layout changes
 DIAG_KEYS = ("gamma", "te_b", "te_c", "te_cl", "p_up", "p_down", "p_stay", "plan_ms")
 
-# What a session's outcome depends on (paths under ROOT; a folder means its *.py files). Only these enter the
+# What a session's outcome depends on (<package>/<path> in the imported package, so a checkout and an installed
+# wheel agree; under ROOT if that package is not importable; a folder means its *.py files). Only these enter the
 # fingerprint, so hours of cached sessions survive a change anywhere else. A path that does not exist is
 # skipped: the list names the layout's files, and not every checkout has all of them.
 SIM_SOURCES = ("pong_game_node/game.py", "stim_encoder/encoding.py", "agent_node/decoding.py",
@@ -39,16 +41,47 @@ GRAPH_SOURCES = ("rig_interfaces/contract.py", "rig_interfaces/dds.py", "rig_int
                  "recorder/episodes.py", "recorder/analysis.py", "rig/orchestrator.py", "rig/session.py")
 
 
-def source_fingerprint(via: str = "in-process") -> str:
-    """sha256 over the outcome-deciding source files (names and bytes), so stale cache entries are never reused."""
-    h = hashlib.sha256()
-    for rel in SIM_SOURCES + (GRAPH_SOURCES if via == "graph" else ()):
-        p = ROOT / rel
+def _package_dir(top: str) -> Optional[Path]:
+    """Where the top-level package `top` is imported from (a checkout, an editable install or site-packages),
+    found without importing it; None if it is not importable."""
+    try:
+        spec = importlib.util.find_spec(top) if top.isidentifier() else None
+    except (ImportError, ValueError):
+        return None
+    for loc in (spec.submodule_search_locations or ()) if spec else ():
+        return Path(loc)
+    return None
+
+
+def _source_files(rel: str):
+    """(name, path) for one listed source: the files of the installed package the name starts with, named
+    relative to the package's parent (so a checkout and an installed wheel fingerprint alike); ROOT / rel if
+    that package is not importable. Absent files yield nothing."""
+    top, sep, rest = rel.partition("/")
+    base = _package_dir(top) if sep else None
+    p = base / rest if base is not None else ROOT / rel
+    try:
         files = sorted(p.rglob("*.py")) if p.is_dir() else [p]
         for f in files:
             if f.is_file():
-                h.update(str(f.relative_to(ROOT)).encode())
-                h.update(f.read_bytes())
+                name = f"{top}/{f.relative_to(base).as_posix()}" if base is not None else f.relative_to(ROOT).as_posix()
+                yield name, f
+    except OSError:
+        return
+
+
+def source_fingerprint(via: str = "in-process") -> str:
+    """sha256 over the outcome-deciding source files (names and bytes), so stale cache entries are never reused.
+    A listed file that is absent (or unreadable) is skipped, never an error."""
+    h = hashlib.sha256()
+    for rel in SIM_SOURCES + (GRAPH_SOURCES if via == "graph" else ()):
+        for name, f in _source_files(rel):
+            try:
+                data = f.read_bytes()
+            except OSError:
+                continue
+            h.update(name.encode())
+            h.update(data)
     return h.hexdigest()
 
 

@@ -5,7 +5,8 @@ config.json). Every
 game metric of a session comes from recorder.metrics.window_metrics on that session's rallies, so the report
 and `rig analyze` can never disagree. Timing (paper | simulated) and aggregation (per-rally | per-minute-mean)
 are named in every figure and table title. The biological groups (MCC, HCC, IS) are the box-plot statistics of
-Kagan et al. (2022), Neuron 110:3952, shipped in data/.
+Kagan et al. (2022), Neuron 110:3952, shipped as package data in experiment/data/ (read with importlib.resources,
+so an installed wheel carries them).
 
 Here: loading the folder, the per-session window metrics and their summaries (the tests of the paper's
 claims), and the Markdown. The figures are drawn by experiment.figures from what is computed here.
@@ -19,6 +20,7 @@ import csv
 import json
 import math
 from collections import defaultdict
+from importlib import resources
 from pathlib import Path
 from typing import Dict, List, Sequence, Tuple
 
@@ -26,8 +28,9 @@ from experiment import stats
 from pong_game_node.game import Episode
 from recorder.metrics import AGGREGATIONS, TIMINGS, window_metrics
 
-ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "data"
+# The biological data: package data of `experiment` (pyproject.toml [tool.setuptools.package-data]), so it is
+# found the same way in a checkout, an editable install and an installed wheel.
+DATA = resources.files("experiment") / "data"
 METRICS = ("average_rally_length", "percent_long_rallies", "percent_aces")
 METRIC_LABEL = {"average_rally_length": "average rally length (hits)", "percent_long_rallies": "% long rallies",
                 "percent_aces": "% aces"}
@@ -108,11 +111,11 @@ def per_minute_series(episodes: Sequence[Episode], timing: str, metric: str = "a
 
 def load_bio() -> Tuple[Dict[Tuple[str, str, str], dict], Dict[Tuple[str, str], dict]]:
     box, means = {}, {}
-    with open(DATA / "kagan2022_box_summary.csv", newline="") as f:
+    with (DATA / "kagan2022_box_summary.csv").open("r", newline="", encoding="utf-8") as f:
         for r in csv.DictReader(f):
             box[(r["group"], r["window_min"], r["metric"])] = {k: float(r[k]) for k in
                                                                ("min", "lower", "median", "mean", "upper", "max")}
-    with open(DATA / "kagan2022_group_means.csv", newline="") as f:
+    with (DATA / "kagan2022_group_means.csv").open("r", newline="", encoding="utf-8") as f:
         for r in csv.DictReader(f):
             means[(r["group"], r["window_min"])] = {m: float(r[m]) for m in METRICS}
     return box, means
@@ -354,9 +357,9 @@ def write_report(out_dir: Path, timing: str = DEFAULT_TIMING, aggregation: str =
               ["NTE: no DP-5, AIF-1 or CFL group in this sweep.", ""])
     lines += ["## Data", "",
               f"Biological groups (MCC, HCC, IS): box-plot statistics digitised from {CITATION} "
-              f"(data/kagan2022_box_summary.csv; whether the box edges are quartiles or 10th/90th percentiles is not "
-              f"confirmed; no per-session n). They are drawn beside the simulated groups and are not tested against "
-              f"them.", ""]
+              f"(experiment/data/kagan2022_box_summary.csv; whether the box edges are quartiles or 10th/90th "
+              f"percentiles is not confirmed; no per-session n). They are drawn beside the simulated groups and are "
+              f"not tested against them.", ""]
     report = out_dir / f"report{suffix}.md"
     report.write_text("\n".join(lines) + "\n")
     return report

@@ -26,6 +26,22 @@ def _key_value(text: str):
     return key.strip(), value.strip()
 
 
+def _version_text() -> str:
+    """`rig --version`: this package's version and the ROS distro, from the installed metadata (rclpy is never
+    imported for it)."""
+    from importlib import metadata
+
+    try:
+        ours = metadata.version("dishbrain-rig")
+    except metadata.PackageNotFoundError:
+        ours = "(not installed)"
+    try:
+        ros = f"ROS 2 jazzy, rclpy {metadata.version('ros-jazzy-rclpy')}"
+    except metadata.PackageNotFoundError:
+        ros = "ROS 2 jazzy, rclpy not installed"
+    return f"dishbrain-rig {ours} ({ros})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     from agent_node.agents import AGENTS
     from rig_interfaces.contract import CONDITIONS, Condition
@@ -33,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="rig", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=_version_text())
     sub = parser.add_subparsers(dest="command", required=True, metavar="{run,analyze,replay,record,info}")
 
     run = sub.add_parser("run", help="play one session through the ROS 2 graph (or in-process)",
