@@ -31,13 +31,13 @@ class RecorderNode(Node):
         self.cfg = declare_session_config(self)
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ("path", "session.mcap"), ("record_config", False), ("flush_every_sim_s", 60.0),
-            ("stop_on_end", False), ("end_quiet_s", 1.0), ("agent_name", c.NodeRole.AGENT.value))}
+            ("stop_on_end", False), ("end_quiet_s", 1.0))}
         self.params = p
         metadata = {k: json.dumps(v) for k, v in self.cfg.to_dict().items()} if p["record_config"] else None
         self.writer = McapRos2Writer(p["path"], metadata=metadata, bag=p["record_config"])
         self.finished = Future()
         self.bad_input = {}
-        self.watch = c.ForeignPublisherWatch(p["agent_name"])
+        self.watch = c.ForeignPublisherWatch(self.cfg.agent_node_name)  # a declared external agent is no foreigner
         self.exit_code = 0
         self._last_message_at = time.monotonic()
         self.last_tick = 0

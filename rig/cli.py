@@ -44,6 +44,7 @@ def _version_text() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from agent_node.agents import AGENTS
+    from rig_interfaces.config import DEFAULT_EXTERNAL_NODE, EXTERNAL_AGENT
     from rig_interfaces.contract import CONDITIONS, Condition
     from stim_encoder.encoding import RIG_MAXIMA
 
@@ -63,7 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="simulated minutes to play instead (the rig's protocol, e.g. 20)")
     run.add_argument("--seed", type=non_negative_int, default=0, help="session seed; every random stream derives "
                                                                       "from it (default 0)")
-    run.add_argument("--agent", default="random", choices=sorted(AGENTS), help="who plays (default random)")
+    run.add_argument("--agent", default="random", choices=sorted(AGENTS) + [EXTERNAL_AGENT],
+                     help="who plays (default random); external: a node you start yourself, e.g. a hardware or "
+                          "neuron bridge (docs/bridge.md): `rig run` prints the environment it needs")
+    run.add_argument("--external-node", default=DEFAULT_EXTERNAL_NODE, metavar="NAME",
+                     help=f"--agent external: the ROS node name the outside agent uses (default "
+                          f"{DEFAULT_EXTERNAL_NODE}); any other publisher is foreign")
+    run.add_argument("--startup-timeout", type=positive_float, default=None, metavar="S",
+                     help="wall seconds to wait for every node to join (default 30; 120 with --agent external)")
     run.add_argument("--horizon", type=positive_int, help="planning horizon T for --agent dp")
     run.add_argument("--memory", type=positive_int, help="memory horizon T for --agent cfl")
     run.add_argument("--agent-param", type=_key_value, action="append", default=[], metavar="KEY=VALUE",
@@ -145,7 +153,11 @@ def cmd_run(args) -> int:
     def fail(text: str):
         raise SystemExit(f"rig run: error: {text}")
 
+    from rig_interfaces.config import EXTERNAL_AGENT
+
     try:
+        if args.agent == EXTERNAL_AGENT and args.agent_param:
+            fail("--agent-param is for the rig's own agents; an external agent is configured outside the rig")
         params = {key: typed_agent_param(args.agent, key, value) for key, value in args.agent_param}
         for flag, key, agent in (("--horizon", "horizon", "dp"), ("--memory", "memory", "cfl")):
             if getattr(args, key) is not None:
@@ -153,9 +165,13 @@ def cmd_run(args) -> int:
                     fail(f"{flag} is for --agent {agent}")
                 params[key] = getattr(args, key)
         envelope = SafetyEnvelope(args.max_amplitude_mv, args.max_rate_hz, args.max_pulse_width_us)
+        external = args.agent == EXTERNAL_AGENT
+        if external and args.in_process:
+            fail("--agent external plays outside the rig: it needs the graph; drop --in-process")
         cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
                             episodes=args.episodes if args.episodes or args.minutes else 70,
-                            minutes=args.minutes, envelope=envelope)
+                            minutes=args.minutes, envelope=envelope,
+                            external_node=args.external_node if external else "")
     except ValueError as exc:
         fail(str(exc))
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"
@@ -175,7 +191,9 @@ def cmd_run(args) -> int:
         else:
             report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
                                        progress=False if args.no_progress else None, domain_id=args.domain_id,
-                                       lockstep_timeout_s=args.lockstep_timeout, strict=args.strict)
+                                       lockstep_timeout_s=args.lockstep_timeout, strict=args.strict,
+                                       startup_timeout_s=args.startup_timeout or (
+                                           120.0 if args.agent == EXTERNAL_AGENT else 30.0))
     except DomainBusy as exc:
         fail(str(exc))
     except OSError as exc:  # e.g. the disk filled up: every node has been stopped by then

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from rig_interfaces import contract as c
-from rig_interfaces.config import SessionConfig, to_parameters
+from rig_interfaces.config import EXTERNAL_AGENT, SessionConfig, to_parameters
 from rig_interfaces.dds import PROFILE, lease_domain, loopback_env, remove_dead_segments, shared_memory_segments
 from rig_interfaces.status import PARENT_ENV, Status, StatusError, parse_status
 from rig.progress import ProgressBar
@@ -67,7 +67,20 @@ def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeo
         c.NodeRole.GAME: {"mode": mode, "lockstep_timeout_s": float(lockstep_timeout_s),
                           "episodes_csv": str(out_dir / "game_episodes.csv")},
     }
-    return {role: dict(session, **extra[role]) for role in NODES}
+    return {role: dict(session, **extra[role]) for role in roles_to_start(cfg)}
+
+
+def roles_to_start(cfg: SessionConfig):
+    """Every role, in start order; with an external agent, all but the agent (the outside node plays)."""
+    return tuple(r for r in NODES if not (r == c.NodeRole.AGENT and cfg.agent == EXTERNAL_AGENT))
+
+
+def external_agent_instructions(cfg: SessionConfig, env: Dict[str, str]) -> str:
+    """What an outside agent needs to join this session's graph: its node name and its environment."""
+    keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "RMW_IMPLEMENTATION",
+            "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_FASTRTPS_USE_QOS_FROM_XML")
+    return (f"external agent: start node '{cfg.external_node}' (it takes /stim/frame and sends /paddle/cmd; "
+            f"docs/bridge.md) with this environment:\n  env " + " ".join(f"{k}={env[k]}" for k in keys))
 
 
 def ros_args(params: dict) -> List[str]:
@@ -201,10 +214,12 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
         children: Dict[str, _Child] = {}
         reason, complete = "", False
         try:
-            for role in NODES:
+            for role in roles_to_start(cfg):
                 cmd = [sys.executable, "-m", MODULES[role]] + ros_args(params[role])
                 children[role.value] = _Child(role, cmd, env, out_dir / "logs" / f"{role.value}.log", on_status,
                                               keep_fds=(lease.fileno(),))
+            if cfg.agent == EXTERNAL_AGENT:
+                print(external_agent_instructions(cfg, env), flush=True)
             if on_started:
                 on_started({n: ch.proc.pid for n, ch in children.items()})
             game = children[c.NodeRole.GAME.value]

@@ -18,11 +18,13 @@ cannot exist in one place and not the other. In the graph the configuration trav
     tick_s                        double  simulated seconds per engine step (0.06)
     envelope.<limit>              double  safety envelope: max_amplitude_mv, max_rate_hz, max_pulse_width_us
     stimulation.<field>           double  the stimulation code (stim_encoder.encoding.StimulusCode)
+    external_node                 str     agent = external: the outside agent's ROS node name (bridge)
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import re
 import json
 import math
 from dataclasses import dataclass, field
@@ -30,10 +32,16 @@ from typing import Dict, Mapping, Optional
 
 from agent_node.agents import Agent, agent_parameters, make_agent, typed_agent_param
 from pong_game_node.game import DEFAULT_TICK_S, PongGame, SessionLength
+from rig_interfaces.contract import NodeRole
 from rig_interfaces.seeding import session_streams
 from stim_encoder.encoding import Condition, SafetyEnvelope, StimEncoder, StimulusCode, check_condition
 
 AGENT_PREFIX = "agent."
+# `agent = external`: no agent of the rig's own; a node outside the orchestrator (a hardware or neuron bridge,
+# docs/bridge.md) plays, under the declared ROS node name `external_node` (default below)
+EXTERNAL_AGENT = "external"
+DEFAULT_EXTERNAL_NODE = "bridge"
+_NODE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 ENVELOPE_PREFIX = "envelope."
 STIMULATION_PREFIX = "stimulation."
 
@@ -53,6 +61,7 @@ class SessionConfig:
     tick_s: float = DEFAULT_TICK_S
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
     stimulation: StimulusCode = field(default_factory=StimulusCode)
+    external_node: str = ""  # agent = external: the ROS node name of the outside agent
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -60,11 +69,26 @@ class SessionConfig:
         if not (isinstance(self.tick_s, (int, float)) and math.isfinite(self.tick_s) and self.tick_s > 0):
             raise ValueError(f"tick_s must be a finite number > 0, got {self.tick_s!r}")
         object.__setattr__(self, "condition", check_condition(self.condition))
+        self.length  # refuses a session without an end
+        if self.agent == EXTERNAL_AGENT:
+            if self.agent_params:
+                raise ValueError("an external agent takes no agent parameters: it is configured outside the rig")
+            object.__setattr__(self, "external_node", self.external_node or DEFAULT_EXTERNAL_NODE)
+            if not _NODE_NAME.match(self.external_node):
+                raise ValueError(f"external_node must be a ROS node name (letters, digits, _), got "
+                                 f"{self.external_node!r}")
+            return
+        if self.external_node:
+            raise ValueError(f"external_node is for agent {EXTERNAL_AGENT!r}")
         defaults = agent_parameters(self.agent)  # also refuses an unknown agent
         typed = {k: typed_agent_param(self.agent, k, v) for k, v in dict(self.agent_params).items()}
         object.__setattr__(self, "agent_params", {k: typed[k] for k in sorted(typed) if typed[k] != defaults[k]})
-        self.length  # refuses a session without an end
         make_agent(self.agent, **self.agent_params)  # refuses values the agent does not accept, with its message
+
+    @property
+    def agent_node_name(self) -> str:
+        """The ROS node that plays: the rig's agent node, or the declared external one."""
+        return self.external_node if self.agent == EXTERNAL_AGENT else NodeRole.AGENT.value
 
     @property
     def length(self) -> SessionLength:
@@ -98,11 +122,13 @@ def to_parameters(cfg: SessionConfig, all_agent_params: bool = False) -> Dict[st
     params: Dict[str, object] = {
         "seed": cfg.seed, "agent": cfg.agent, "condition": cfg.condition.value,
         "episodes": int(cfg.episodes or 0), "minutes": float(cfg.minutes or 0.0),
-        "cap_minutes": float(cfg.cap_minutes), "tick_s": float(cfg.tick_s),
+        "cap_minutes": float(cfg.cap_minutes), "tick_s": float(cfg.tick_s), "external_node": cfg.external_node,
     }
     params.update({ENVELOPE_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.envelope).items()})
     params.update({STIMULATION_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.stimulation).items()})
-    agent = dict(agent_parameters(cfg.agent), **cfg.agent_params) if all_agent_params else cfg.agent_params
+    agent = cfg.agent_params
+    if all_agent_params and cfg.agent != EXTERNAL_AGENT:
+        agent = dict(agent_parameters(cfg.agent), **cfg.agent_params)
     params.update({AGENT_PREFIX + k: v for k, v in agent.items()})
     return params
 
@@ -117,7 +143,8 @@ def from_parameters(values: Mapping[str, object]) -> SessionConfig:
         agent_params=section(AGENT_PREFIX), condition=str(values.get("condition", Condition.STIMULUS)),
         episodes=int(values.get("episodes", 70)) or None, minutes=float(values.get("minutes", 0.0)) or None,
         cap_minutes=float(values.get("cap_minutes", 120.0)), tick_s=float(values.get("tick_s", DEFAULT_TICK_S)),
-        envelope=SafetyEnvelope(**section(ENVELOPE_PREFIX)), stimulation=StimulusCode(**section(STIMULATION_PREFIX)))
+        envelope=SafetyEnvelope(**section(ENVELOPE_PREFIX)), stimulation=StimulusCode(**section(STIMULATION_PREFIX)),
+        external_node=str(values.get("external_node", "")))
 
 
 # ------------------------------------------------------------------------------------------ the cores
@@ -135,6 +162,8 @@ def build_encoder(cfg: SessionConfig) -> StimEncoder:
 
 def build_agent(cfg: SessionConfig, agent: Optional[Agent] = None) -> Agent:
     """The configured agent (or `agent`, e.g. an instrumented wrapper), reset with the session's agent stream."""
+    if cfg.agent == EXTERNAL_AGENT and agent is None:
+        raise ValueError("the external agent plays outside the rig: it needs the graph (drop --in-process)")
     agent = agent if agent is not None else make_agent(cfg.agent, **cfg.agent_params)
     agent.reset(session_streams(cfg.seed).agent)
     return agent

@@ -114,7 +114,9 @@ def fingerprint(cfg):
 def test_every_setting_of_the_config_is_a_parameter_of_the_nodes():
     names = set(to_parameters(BASE, all_agent_params=True))
     covered = {k for k in CHANGES if "<" not in k} | {f"agent.{k}" for k in agent_parameters("cfl")}
-    assert names <= covered
+    # external_node names the outside agent of `agent = external`, which has no in-process session to change:
+    # tests/test_bridge.py covers it through the graph (the declared node plays, any other name is foreign)
+    assert names <= covered | {"external_node"}
 
 
 @pytest.mark.parametrize("setting", sorted(CHANGES))
@@ -183,3 +185,17 @@ def test_a_graph_session_with_every_setting_changed_equals_in_process(graph_ok, 
     key = lambda f: (f.tick, c.KINDS.index(f.kind), f.rate_hz)  # noqa: E731 - DDS order across ticks is free
     assert sorted(frames, key=key) == sorted(expected, key=key)
     assert any(f.kind == c.FrameKind.SENSORY and 70.0 in f.amplitude_mv for f in frames)
+
+
+def test_an_external_agent_is_declared_by_its_node_name_and_plays_only_in_the_graph():
+    cfg = SessionConfig(agent="external")
+    assert cfg.external_node == "bridge" and cfg.agent_node_name == "bridge"
+    assert from_parameters(to_parameters(cfg)) == cfg
+    assert SessionConfig(agent="external", external_node="cl_bridge").agent_node_name == "cl_bridge"
+    assert SessionConfig(agent="cfl").agent_node_name == "agent"
+    for bad in (dict(agent="external", external_node="no-dashes"), dict(agent="external", agent_params={"x": 1}),
+                dict(agent="cfl", external_node="bridge")):
+        with pytest.raises(ValueError):
+            SessionConfig(**bad)
+    with pytest.raises(ValueError, match="needs the graph"):
+        run_session(cfg)
