@@ -14,6 +14,8 @@ from stim_encoder.encoding import (
     ELECTRODES, MAX_RATE_HZ, MIN_RATE_HZ, N_BALL_X_BINS, N_BALL_Y_BINS, N_PADDLE_Y_BINS, N_SENSORY, Frame, FrameKind,
 )
 
+_isfinite = math.isfinite
+
 N_STATES = N_BALL_X_BINS * N_BALL_Y_BINS * N_PADDLE_Y_BINS  # 2432
 
 
@@ -61,22 +63,28 @@ class Decoded(NamedTuple):
 
 def decode(frame: Frame) -> Decoded:
     """Decode one frame; raise DecodeError for anything malformed."""
-    try:
-        kind = FrameKind(frame.kind)
-    except ValueError:
-        raise DecodeError(f"unknown frame kind {frame.kind!r}") from None
+    kind = frame.kind
+    if kind.__class__ is not FrameKind:
+        try:
+            kind = FrameKind(kind)
+        except ValueError:
+            raise DecodeError(f"unknown frame kind {frame.kind!r}") from None
     n = len(ELECTRODES)
-    if not (len(frame.rate_hz) == len(frame.amplitude_mv) == len(frame.pulse_width_us) == n):
-        raise DecodeError(f"a frame has {n} channels per field, got {len(frame.rate_hz)}")
-    for v in frame.rate_hz + frame.amplitude_mv + frame.pulse_width_us:
-        if not math.isfinite(v) or v < 0:
-            raise DecodeError(f"channel value {v!r} is not a finite non-negative number")
+    rates = frame.rate_hz
+    if not (len(rates) == len(frame.amplitude_mv) == len(frame.pulse_width_us) == n):
+        raise DecodeError(f"a frame has {n} channels per field, got {len(rates)}")
+    values = rates + frame.amplitude_mv + frame.pulse_width_us
+    # every value checked; C-level loops for the common case, the Python scan only to name the offender
+    if not (all(map(_isfinite, values)) and min(values) >= 0):
+        for v in values:
+            if not math.isfinite(v) or v < 0:
+                raise DecodeError(f"channel value {v!r} is not a finite non-negative number")
     if kind in OUTCOME_OF_KIND:
         return Decoded(kind, None, OUTCOME_OF_KIND[kind])
     if kind == FrameKind.NONE:
         return Decoded(kind, None, None)
-    sensory = [i for i in range(N_SENSORY) if frame.rate_hz[i] > 0]
-    proprio = [i - N_SENSORY for i in range(N_SENSORY, n) if frame.rate_hz[i] > 0]
+    sensory = [i for i, r in enumerate(rates[:N_SENSORY]) if r > 0]
+    proprio = [i for i, r in enumerate(rates[N_SENSORY:]) if r > 0]
     if len(sensory) != 1 or len(proprio) != 1:
         raise DecodeError(f"a sensory frame stimulates one sensory and one proprioceptive electrode, "
                           f"got {len(sensory)} and {len(proprio)}")

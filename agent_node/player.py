@@ -31,12 +31,19 @@ class AgentPlayer:
         self.envelope = envelope
         self.gate = FeedbackGate()
 
-    def on_frame(self, frame: Frame) -> Optional[Action]:
+    def on_frame(self, frame: Frame, checked_by: Optional[SafetyEnvelope] = None) -> Optional[Action]:
         """The action that answers this frame, or None for feedback. Raises RefusedFrame for a frame over the
-        envelope and DecodeError for one no encoder of this rig could have produced (the caller counts both)."""
-        reason = self.envelope.violation(frame)
-        if reason is not None:
-            raise RefusedFrame(reason)
+        envelope and DecodeError for one no encoder of this rig could have produced (the caller counts both).
+
+        `checked_by`: the envelope that ALREADY checked this very frame object, given only by a caller that
+        holds it straight from the encoder that checked it (the in-process loop: encoder.encode() returns
+        only frames inside encoder.envelope). If that envelope equals this player's, the frame is not
+        scanned again. Everyone else (the agent node: a frame off a topic, whoever published it) passes
+        nothing and every frame is checked in full."""
+        if checked_by is None or not (checked_by is self.envelope or checked_by == self.envelope):
+            reason = self.envelope.violation(frame)
+            if reason is not None:
+                raise RefusedFrame(reason)
         decoded = decode(frame)
         outcome = self.gate.outcome(decoded)
         if outcome is not None:

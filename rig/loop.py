@@ -47,7 +47,9 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
         for frame in encoder.encode(state):
             if on_frame:
                 on_frame(frame)
-            answer = player.on_frame(frame)
+            # encode() returns only frames inside encoder.envelope (= cfg.envelope, the player's): the player
+            # need not scan them again (agent_node/player.py); the agent node checks every frame it receives
+            answer = player.on_frame(frame, checked_by=encoder.envelope)
             if answer is not None:
                 action = answer
         if state.phase == Phase.RALLY:

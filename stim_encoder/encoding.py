@@ -47,6 +47,9 @@ N_BALL_X_BINS = 38
 N_BALL_Y_BINS = N_SENSORY
 N_PADDLE_Y_BINS = N_PROPRIO
 ELECTRODES: Tuple[str, ...] = tuple(f"s{i}" for i in range(N_SENSORY)) + tuple(f"p{i}" for i in range(N_PROPRIO))
+_ELECTRODE_INDEX = {name: i for i, name in enumerate(ELECTRODES)}
+
+_isfinite = math.isfinite
 
 MIN_RATE_HZ = 4.0
 MAX_RATE_HZ = MIN_RATE_HZ + N_BALL_X_BINS - 1  # 41 Hz
@@ -156,7 +159,10 @@ class Frame:
         """channels: electrode name -> (rate Hz, amplitude mV, pulse width us); others stay silent."""
         rate, amp, width = [0.0] * len(ELECTRODES), [0.0] * len(ELECTRODES), [0.0] * len(ELECTRODES)
         for name, (r, a, w) in channels.items():
-            i = ELECTRODES.index(name)
+            try:
+                i = _ELECTRODE_INDEX[name]
+            except KeyError:
+                raise ValueError(f"{name!r} is not an electrode of this rig") from None
             rate[i], amp[i], width[i] = float(r), float(a), float(w)
         return Frame(tick, FrameKind(kind), tuple(rate), tuple(amp), tuple(width))
 
@@ -189,7 +195,18 @@ class SafetyEnvelope:
                 raise ValueError(f"safety limit {name} must be a finite number in (0, {top:g}], got {value!r}")
 
     def violation(self, frame: Frame) -> Optional[str]:
-        """None if the frame is inside the envelope, else a one-line reason."""
+        """None if the frame is inside the envelope, else a one-line reason.
+
+        Every channel of every field is checked. The common case (inside) is decided by C-level loops
+        (all(map(isfinite)), min, max) instead of one Python-level comparison per channel; the channel by
+        channel scan below runs only when that says "outside", to name the first offending channel."""
+        amp, rate, width = frame.amplitude_mv, frame.rate_hz, frame.pulse_width_us
+        if (all(map(_isfinite, amp)) and all(map(_isfinite, rate)) and all(map(_isfinite, width))
+                and len(amp) == len(rate) == len(width) == len(ELECTRODES)
+                and min(amp) >= 0 and min(rate) >= 0 and min(width) >= 0
+                and max(amp) <= self.max_amplitude_mv and max(rate) <= self.max_rate_hz
+                and max(width) <= self.max_pulse_width_us):
+            return None
         for name, limit, values in (
             ("amplitude", self.max_amplitude_mv, frame.amplitude_mv),
             ("rate", self.max_rate_hz, frame.rate_hz),
@@ -218,6 +235,8 @@ class StimEncoder:
         self.last_refusal: Optional[str] = None
         self._rng = np.random.default_rng()
         self._pulses: dict = {}  # tick -> list of sensory electrode indices pulsed at that tick
+        self._verdicts_for: Optional[Tuple[StimulusCode, SafetyEnvelope]] = None
+        self._inside: dict = {}  # FrameKind -> True if EVERY frame of that kind the code can emit is inside
 
     def reset(self, seed: Optional[int] = None, rng: Optional[np.random.Generator] = None) -> None:
         self._rng = rng if rng is not None else np.random.default_rng(seed)
@@ -250,11 +269,19 @@ class StimEncoder:
 
     def sensory_frame(self, state: GameState) -> Frame:
         by, bx, py = ball_y_bin(state.ball_y), ball_x_bin(state.ball_x), paddle_y_bin(state.paddle_y)
+        return self._sensory(state.tick, bx, by, py)
+
+    def _sensory(self, tick: int, bx: int, by: int, py: int) -> Frame:
+        """The sensory frame of these bins: the same frame as Frame.from_channels with channels
+        {s<by>: (rate of bx, amplitude, width), p<py>: (proprio rate, amplitude, width)}, built directly."""
         code = self.code
-        return Frame.from_channels(state.tick, FrameKind.SENSORY, {
-            f"s{by}": (rate_for_ball_x_bin(bx), code.sensory_amplitude_mv, code.pulse_width_us),
-            f"p{py}": (code.proprio_rate_hz, code.sensory_amplitude_mv, code.pulse_width_us),
-        })
+        n = len(ELECTRODES)
+        rate, amp, width = [0.0] * n, [0.0] * n, [0.0] * n
+        a, w = float(code.sensory_amplitude_mv), float(code.pulse_width_us)
+        rate[by], amp[by], width[by] = float(rate_for_ball_x_bin(bx)), a, w
+        i = N_SENSORY + py
+        rate[i], amp[i], width[i] = float(code.proprio_rate_hz), a, w
+        return Frame(tick, FrameKind.SENSORY, tuple(rate), tuple(amp), tuple(width))
 
     def _hit_frame(self, tick: int) -> Frame:
         code = self.code
@@ -268,8 +295,39 @@ class StimEncoder:
             tick = miss_tick + int(round(i / self.code.miss_rate_hz / self.tick_s))
             self._pulses.setdefault(tick, []).append(int(e))
 
+    def _kinds_inside(self) -> dict:
+        """FrameKind -> True if every frame of that kind this encoder can emit with its code is inside its
+        envelope (checked in full, channel by channel, once per (code, envelope) pair).
+
+        Why this is exact: the values of a frame depend on the game state only through the bins. A sensory
+        frame carries one of the 38 ball-x rates and the proprioceptive rate at the code's amplitude and
+        width; a hit frame and a miss pulse carry fixed values; silent channels carry 0. The envelope checks
+        each value against the same limit whatever its electrode, so checking one sensory frame per ball-x
+        bin, the hit frame and one miss pulse covers every frame encode() can build. `code` and `envelope`
+        are frozen; if either attribute is replaced the verdicts are recomputed."""
+        if self._verdicts_for is None or self._verdicts_for[0] is not self.code \
+                or self._verdicts_for[1] is not self.envelope:
+            violation, code = self.envelope.violation, self.code
+            sensory = [self._sensory(0, bx, 0, 0) for bx in range(N_BALL_X_BINS)]
+            pulse = Frame.from_channels(0, FrameKind.UNPREDICTABLE, {
+                "s0": (code.miss_rate_hz, code.miss_amplitude_mv, code.pulse_width_us)})
+            self._inside = {
+                FrameKind.SENSORY: all(violation(f) is None for f in sensory),
+                FrameKind.PREDICTABLE: violation(self._hit_frame(0)) is None,
+                FrameKind.UNPREDICTABLE: violation(pulse) is None,
+                FrameKind.NONE: violation(Frame.empty(0)) is None,
+            }
+            self._verdicts_for = (self.code, self.envelope)
+        return self._inside
+
     def _within_envelope(self, frame: Frame) -> Optional[Frame]:
-        """The frame, or None if refused. A refused sensory frame becomes an empty one: a loop waits for it."""
+        """The frame, or None if refused. A refused sensory frame becomes an empty one: a loop waits for it.
+
+        Only called on frames encode() built from self.code: a frame of a kind whose every possible frame
+        was checked (_kinds_inside) is passed without re-scanning its channels; any other kind is checked
+        in full, so a code partly outside the envelope is refused frame by frame with the usual reason."""
+        if self._kinds_inside().get(frame.kind, False):
+            return frame
         reason = self.envelope.violation(frame)
         if reason is None:
             return frame
