@@ -150,3 +150,55 @@ def test_dp_cached_plan_equals_a_plan_from_scratch(pref):
     K = risk_all_states(agent.B, agent.prefs, Bb, Bp)
     G, _ = dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), 4)
     assert agent.G == pytest.approx(G, rel=1e-9, abs=1e-9)
+
+
+def learned_model(seed, pref="modality", n=3000):
+    """A random learned model: ball moves to neighbouring bins (a few counts per row, as in the game), the
+    paddle follows the action with noise, C learned from random outcomes."""
+    from agent_node.agents.model import FactorisedB, Preferences
+    rng = np.random.default_rng(seed)
+    B, prefs = FactorisedB(prior=float(rng.uniform(0.1, 3.0))), Preferences(kind=pref, rate=float(rng.uniform(0.2, 2)))
+    bx, by, p = 20, 4, 4
+    window = []
+    for k in range(n):
+        u = int(rng.integers(3))
+        bx2 = int(np.clip(bx + rng.integers(-2, 2), 0, 37))
+        by2 = int(np.clip(by + rng.integers(-1, 2), 0, 7))
+        p2 = int(np.clip(p + (1 if u == 0 else -1 if u == 1 else 0) + rng.integers(-1, 2) * (rng.random() < 0.2),
+                         0, 7))
+        s, s2 = (bx * 8 + by) * 8 + p, (bx2 * 8 + by2) * 8 + p2
+        B.update(s, u, s2)
+        window.append(s)
+        if k % 200 == 199:
+            prefs.update(window, "hit" if rng.random() < 0.5 else "miss")
+            window = []
+        bx, by, p = (bx2, by2, p2) if rng.random() < 0.97 else (int(rng.integers(38)), int(rng.integers(8)), 4)
+    return B, prefs
+
+
+@pytest.mark.parametrize("pref", ["modality", "joint"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("T", [1, 2, 5, 10])
+def test_fused_plan_equals_the_reference_plan(T, seed, pref):
+    """dpefe_plan (fused 3-action softmax) equals the first implementation (generic softmax) on random learned
+    models, at 1e-9."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_reference, risk_all_states
+    B, prefs = learned_model(seed, pref)
+    Bb, Bp = B.ball_matrix(), B.paddle_matrix()
+    assert 0 < np.count_nonzero(B.ball) < 0.05 * B.ball.size
+    K = risk_all_states(B, prefs, Bb, Bp)
+    for precision in (1.0, 0.3, 4.0):
+        G_ref, Q_ref = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T, precision)
+        G, Q = dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T, precision)
+        np.testing.assert_allclose(G, G_ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(Q, Q_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_the_fused_expected_efe_equals_the_generic_softmax_on_any_number_of_actions():
+    from agent_node.agents.model import action_distribution, expected_efe
+    rng = np.random.default_rng(1)
+    for n in (2, 3, 4):
+        G = rng.normal(size=(n, 500)) * rng.choice([0.01, 1, 100], size=(1, 500))
+        for precision in (0.0, 1.0, 7.5):
+            want = np.sum(action_distribution(G, precision, axis=0) * G, axis=0)
+            np.testing.assert_allclose(expected_efe(G, precision), want, rtol=1e-12, atol=1e-12)

@@ -157,7 +157,36 @@ def dpefe_plan(K: np.ndarray, expect_next: "callable", horizon: int, plan_precis
 
     `horizon` T >= 1 is the number of look-ahead steps (T = 1: one-step planning, G = K). The future term is
     taken once over the JOINT next state (no per-modality over-counting). Returns (G_0, Q_0), each
-    (n_actions, n_states): the EFE and the action distribution for the current step."""
+    (n_actions, n_states): the EFE and the action distribution for the current step.
+
+    Speed (same maths as dpefe_plan_reference, agreement ~1e-12, tests/test_agents_dp.py): inside the
+    recursion only v = sum_u Q(u) G(u) is needed, so with 3 actions it is taken by a fused softmax over the
+    three rows (no generic max / sum reductions over axis 0, no Q array); Q_0 is computed once at the end."""
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    G = K
+    for _ in range(horizon - 1):
+        G = K + expect_next(expected_efe(G, plan_precision))
+    return G, action_distribution(G, plan_precision, axis=0)
+
+
+def expected_efe(G: np.ndarray, precision: float = 1.0) -> np.ndarray:
+    """v(s) = sum_u sigma(-precision * G(.|s))_u G(u|s), the EFE expected under the action distribution.
+    Three actions: a fused softmax over the rows (one max, three exps, one division per state)."""
+    if G.shape[0] != 3:
+        Q = action_distribution(G, precision, axis=0)
+        return np.sum(Q * G, axis=0)
+    g0, g1, g2 = G
+    x0, x1, x2 = -precision * g0, -precision * g1, -precision * g2
+    m = np.maximum(np.maximum(x0, x1), x2)
+    e0, e1, e2 = np.exp(x0 - m), np.exp(x1 - m), np.exp(x2 - m)
+    return (e0 * g0 + e1 * g1 + e2 * g2) / (e0 + e1 + e2)
+
+
+def dpefe_plan_reference(K: np.ndarray, expect_next: "callable", horizon: int, plan_precision: float = 1.0
+                         ) -> Tuple[np.ndarray, np.ndarray]:
+    """dpefe_plan as first written (generic softmax over axis 0 at every step): the reference the fused
+    version is tested and benchmarked against (tests/test_agents_dp.py, bench/bench_dp_plan.py)."""
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
     G = K
