@@ -19,6 +19,8 @@ cannot exist in one place and not the other. In the graph the configuration trav
     envelope.<limit>              double  safety envelope: max_amplitude_mv, max_rate_hz, max_pulse_width_us
     stimulation.<field>           double  the stimulation code (stim_encoder.encoding.StimulusCode)
     external_node                 str     agent = external: the outside agent's ROS node name (bridge)
+    switch.<name>                 str     the authors'-code switches (rig_interfaces/profile.py); only those
+                                          that differ from their default travel and enter the digest
 """
 from __future__ import annotations
 
@@ -31,9 +33,14 @@ from dataclasses import dataclass, field
 from typing import Dict, Mapping, Optional
 
 from agent_node.agents import Agent, agent_parameters, make_agent, typed_agent_param
+from agent_node.agents.authors_cfl import AuthorsCflAgent
+from agent_node.agents.authors_model import AuthorsAifAgent, AuthorsDpAgent
+from pong_game_node.authors_engine import AuthorsPongGame
 from pong_game_node.game import DEFAULT_TICK_S, PongGame, SessionLength
+from rig_interfaces import profile
 from rig_interfaces.contract import NodeRole
 from rig_interfaces.seeding import session_streams
+from stim_encoder.authors_bins import AuthorsBinsEncoder
 from stim_encoder.encoding import Condition, SafetyEnvelope, StimEncoder, StimulusCode, check_condition
 
 AGENT_PREFIX = "agent."
@@ -62,8 +69,11 @@ class SessionConfig:
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
     stimulation: StimulusCode = field(default_factory=StimulusCode)
     external_node: str = ""  # agent = external: the ROS node name of the outside agent
+    # the authors'-code switches that differ from their default (rig_interfaces/profile.py); {} = corrected
+    switches: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "switches", profile.normalise(self.switches))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if not (isinstance(self.tick_s, (int, float)) and math.isfinite(self.tick_s) and self.tick_s > 0):
@@ -83,7 +93,7 @@ class SessionConfig:
         defaults = agent_parameters(self.agent)  # also refuses an unknown agent
         typed = {k: typed_agent_param(self.agent, k, v) for k, v in dict(self.agent_params).items()}
         object.__setattr__(self, "agent_params", {k: typed[k] for k in sorted(typed) if typed[k] != defaults[k]})
-        make_agent(self.agent, **self.agent_params)  # refuses values the agent does not accept, with its message
+        _make_agent(self)  # refuses values the agent does not accept, with its message
 
     @property
     def agent_node_name(self) -> str:
@@ -97,6 +107,9 @@ class SessionConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["condition"] = self.condition.value
+        d["switches"] = dict(self.switches)
+        if not self.switches:  # a corrected session keeps the digest it had before switches existed
+            del d["switches"]
         return d
 
     @staticmethod
@@ -130,6 +143,10 @@ def to_parameters(cfg: SessionConfig, all_agent_params: bool = False) -> Dict[st
     if all_agent_params and cfg.agent != EXTERNAL_AGENT:
         agent = dict(agent_parameters(cfg.agent), **cfg.agent_params)
     params.update({AGENT_PREFIX + k: v for k, v in agent.items()})
+    switches = cfg.switches
+    if all_agent_params:  # every switch declared (as a string), so a node can be given any of them
+        switches = {name: profile.value(cfg.switches, name) for name in profile.SWITCHES}
+    params.update({profile.SWITCH_PREFIX + k: str(v) for k, v in switches.items()})
     return params
 
 
@@ -144,18 +161,26 @@ def from_parameters(values: Mapping[str, object]) -> SessionConfig:
         episodes=int(values.get("episodes", 70)) or None, minutes=float(values.get("minutes", 0.0)) or None,
         cap_minutes=float(values.get("cap_minutes", 120.0)), tick_s=float(values.get("tick_s", DEFAULT_TICK_S)),
         envelope=SafetyEnvelope(**section(ENVELOPE_PREFIX)), stimulation=StimulusCode(**section(STIMULATION_PREFIX)),
-        external_node=str(values.get("external_node", "")))
+        external_node=str(values.get("external_node", "")),
+        switches={k: str(v) for k, v in section(profile.SWITCH_PREFIX).items()})
 
 
 # ------------------------------------------------------------------------------------------ the cores
 def build_game(cfg: SessionConfig) -> PongGame:
+    engine = profile.part_switches(cfg.switches, "engine")
+    if any(profile.is_authors(cfg.switches, name) for name in engine):
+        game = AuthorsPongGame(tick_s=cfg.tick_s, miss_wait_s=cfg.stimulation.miss_wait_s(cfg.condition),
+                               **{k.replace("-", "_"): v for k, v in engine.items()})
+        game.reset(rng=session_streams(cfg.seed).game)
+        return game
     game = PongGame(tick_s=cfg.tick_s, miss_wait_s=cfg.stimulation.miss_wait_s(cfg.condition))
     game.reset(rng=session_streams(cfg.seed).game)
     return game
 
 
 def build_encoder(cfg: SessionConfig) -> StimEncoder:
-    encoder = StimEncoder(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s, code=cfg.stimulation)
+    kind = AuthorsBinsEncoder if profile.is_authors(cfg.switches, "bins") else StimEncoder
+    encoder = kind(condition=cfg.condition, envelope=cfg.envelope, tick_s=cfg.tick_s, code=cfg.stimulation)
     encoder.reset(rng=session_streams(cfg.seed).encoder)
     return encoder
 
@@ -164,6 +189,35 @@ def build_agent(cfg: SessionConfig, agent: Optional[Agent] = None) -> Agent:
     """The configured agent (or `agent`, e.g. an instrumented wrapper), reset with the session's agent stream."""
     if cfg.agent == EXTERNAL_AGENT and agent is None:
         raise ValueError("the external agent plays outside the rig: it needs the graph (drop --in-process)")
-    agent = agent if agent is not None else make_agent(cfg.agent, **cfg.agent_params)
+    agent = agent if agent is not None else _make_agent(cfg)
     agent.reset(session_streams(cfg.seed).agent)
     return agent
+
+
+# which switches each agent reads (rig_interfaces/profile.py), and the class that reads them
+_AGENT_SWITCHES = {
+    "cfl": ("belief", "action_precision", "gamma_update", "cl_table", "cl_credit"),
+    "aif": ("efe_modalities", "c_sign"),
+    "dp": ("dp_plan", "c_sign"),
+}
+_AUTHORS_AGENTS = {"cfl": AuthorsCflAgent, "aif": AuthorsAifAgent, "dp": AuthorsDpAgent}
+
+
+def _make_agent(cfg: SessionConfig) -> Agent:
+    """The configured agent: the registered class, or its authors'-switch variant when a switch it reads is
+    not at its default. `dp_horizon=paper` maps the paper's DP-T (goal at time T) to this rig's T - 1
+    look-ahead steps (authors' agent_dpefe.py:109,125), so a group keeps the paper's label."""
+    params = dict(cfg.agent_params)
+    if cfg.agent == "dp" and profile.is_authors(cfg.switches, "dp_horizon"):
+        t = int(params.get("horizon", agent_parameters("dp")["horizon"]))
+        if t < 2:
+            raise ValueError(f"with dp_horizon=paper a DP-T needs T >= 2 (it looks T - 1 steps ahead), got {t}")
+        params["horizon"] = t - 1
+    names = _AGENT_SWITCHES.get(cfg.agent, ())
+    if not any(profile.is_authors(cfg.switches, n) for n in names):
+        return make_agent(cfg.agent, **params)
+    chosen = {n: profile.value(cfg.switches, n) for n in names}
+    try:
+        return _AUTHORS_AGENTS[cfg.agent](**params, **chosen)
+    except TypeError as exc:
+        raise ValueError(f"agent {cfg.agent!r} with authors' switches does not take these parameters: {exc}") from None

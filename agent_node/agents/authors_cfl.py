@@ -1,0 +1,181 @@
+"""CFL-T with the authors' choices as switches (rig_interfaces/profile.py; docs/fidelity.md).
+
+With every switch at its default this agent plays exactly as `CflAgent` with its defaults (tested, action for
+action), so the corrected CFL is the same whichever class runs it. The authors' values, from
+github.com/aswinpaul/pong_ai_2023 @ e276551:
+
+    belief           observation | authors: act and learn on the belief of `AuthorsBelief` (the Kronecker
+                     product of pymdp posteriors), not on the observed state (agent_cl.py:103-159)
+    action_precision once | twice-1024: p_d = softmax(1024 ln CL . qs), then p = softmax(1024 ln(p_d + 1e-16))
+                     inside pymdp's sample_action (agent_cl.py:65-68, control.py:561-564, trial:116)
+    gamma_update     step | clip: Gamma <- clip(Gamma -+ 1, 0, 1) at a hit / miss (agent_cl.py:70-72)
+    cl_table         rig | authors: CL starts at 1/3, each credited pair adds (1 - 2 Gamma) u (x) qs, then
+                     CL <- max(CL, 1e-16) and every column is renormalised (agent_cl.py:49-52,90-92)
+    cl_credit        rig | authors: the buffer keeps the last M+1 (qs, u) of the rally and an outcome credits
+                     the FIRST M, and nothing while the rally has had fewer than M+1 acts; the buffer is
+                     emptied at a rally's first act only, so the pairs before a hit are credited again by
+                     the next outcome (agent_cl.py:74-92,103-106,131-133,157-159)
+
+The rally's first act is known from the feedback: the first act after a miss (or the session's first). A rally
+cut at 101 hits (`rally_cap`) ends without a miss, so the buffer then runs on into the next rally (the
+authors' code empties it there): a small, documented difference.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from agent_node.agents.authors_belief import EPS, AuthorsBelief
+from agent_node.agents.base import ACTIONS, Agent
+from agent_node.agents.cfl import GAMMA_PRIOR, column_entropies
+from agent_node.agents.model import N_ACTIONS, N_STATES, sample_categorical
+from agent_node.agents.params import as_choice, as_float, as_int
+from agent_node.decoding import Observation, Outcome
+from pong_game_node.game import Action
+
+AUTHORS_PRECISION = 1024.0  # trial_clmethod.py:116
+
+
+class AuthorsCflAgent(Agent):
+    name = "cfl"
+
+    def __init__(self, memory: int = 1, belief: str = "observation", action_precision: str = "once",
+                 gamma_update: str = "step", cl_table: str = "rig", cl_credit: str = "rig",
+                 gamma_prior: float = GAMMA_PRIOR, gamma_hit: float = 0.5, gamma_miss: float = 0.5,
+                 cl_prior: float = 1.0, cl_floor: float = 0.01) -> None:
+        super().__init__()
+        self.memory = as_int("memory", memory, lo=1)
+        self.belief_kind = as_choice("belief", belief, ("observation", "authors"))
+        self.twice = as_choice("action_precision", action_precision, ("once", "twice-1024")) == "twice-1024"
+        self.clip = as_choice("gamma_update", gamma_update, ("step", "clip")) == "clip"
+        self.authors_table = as_choice("cl_table", cl_table, ("rig", "authors")) == "authors"
+        self.authors_credit = as_choice("cl_credit", cl_credit, ("rig", "authors")) == "authors"
+        self.gamma_prior = as_float("gamma_prior", gamma_prior, lo=0.0, hi=1.0)
+        self.gamma_hit = as_float("gamma_hit", gamma_hit, lo=0.0, hi=1.0)
+        self.gamma_miss = as_float("gamma_miss", gamma_miss, lo=0.0, hi=1.0)
+        self.cl_prior = as_float("cl_prior", cl_prior, lo=0.0, lo_open=True)
+        self.cl_floor = as_float("cl_floor", cl_floor, lo=0.0, lo_open=True)
+        self._init_state()
+
+    def _init_state(self) -> None:
+        self.CL = np.full((N_ACTIONS, N_STATES), 1.0 / N_ACTIONS if self.authors_table else self.cl_prior)
+        self.gamma = self.gamma_prior
+        self.buffer: List[tuple] = []  # (state index or belief vector, action)
+        self._p = np.full(N_ACTIONS, 1.0 / N_ACTIONS)
+        self._acts_in_rally = 0
+        self.belief = AuthorsBelief() if self.belief_kind == "authors" else None
+        self.wrong_belief_steps = 0  # acts whose belief put >= 0.5 on a state that is not the observed one
+        self.acts = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        super().reset(rng)
+        self._init_state()
+
+    # ------------------------------------------------------------------ deciding
+    def _state(self, observation: Observation):
+        """What the agent acts on: the state index (observation) or the joint belief (authors)."""
+        if self.belief is None:
+            return observation.index
+        obs = (observation.ball_x_bin, observation.ball_y_bin, observation.paddle_y_bin)
+        qs_prev = [q.copy() for q in self.belief.qs]
+        self.belief.infer(obs)
+        if self._acts_in_rally > 0:  # agent_cl.py:137-147; the first act of a rally learns nothing
+            self.belief.learn(obs, qs_prev)
+        q = self.belief.joint()
+        if q[observation.index] < 0.5:
+            self.wrong_belief_steps += 1
+        return q
+
+    def _scores(self, x) -> np.ndarray:
+        if isinstance(x, (int, np.integer)):
+            return np.log(self.CL[:, x])
+        return np.log(self.CL) @ x
+
+    def act(self, observation: Optional[Observation]) -> Action:
+        self.acts += 1
+        if observation is None:
+            p = np.full(N_ACTIONS, 1.0 / N_ACTIONS)
+            u = sample_categorical(p, self.rng)
+            self._p = p
+            return ACTIONS[u]
+        x = self._state(observation)
+        if not self.twice and isinstance(x, (int, np.integer)):
+            col = self.CL[:, x]
+            p = col / (col[0] + col[1] + col[2])  # sigma(ln CL . s), as CflAgent
+        else:
+            c = self._scores(x)
+            if self.twice:
+                z = AUTHORS_PRECISION * c
+                p_d = np.exp(z - z.max()); p_d /= p_d.sum()
+                z = AUTHORS_PRECISION * np.log(p_d + EPS)
+            else:
+                z = c
+            p = np.exp(z - z.max()); p /= p.sum()
+        u = sample_categorical(p, self.rng)
+        if self.belief is not None:
+            self.belief.action = (u, 0, 0)  # the action is attached to the ball-x factor
+        self._remember(x, u)
+        self._acts_in_rally += 1
+        self._p = p
+        return ACTIONS[u]
+
+    def _remember(self, x, u: int) -> None:
+        if self.authors_credit:
+            if self._acts_in_rally == 0:
+                self.buffer = []
+            if len(self.buffer) > self.memory:  # agent_cl.py:131-133: pop before append, so M+1 are kept
+                self.buffer.pop(0)
+            self.buffer.append((x, u))
+        else:
+            self.buffer.append((x, u))
+            if len(self.buffer) > self.memory:
+                self.buffer.pop(0)
+
+    # ------------------------------------------------------------------ learning
+    def update_gamma(self, outcome: str) -> None:
+        if self.clip:
+            self.gamma = min(max(self.gamma + (-1.0 if outcome == Outcome.HIT else 1.0), 0.0), 1.0)
+        elif outcome == Outcome.HIT:
+            self.gamma = min(max(self.gamma - self.gamma_hit, 0.0), 1.0)
+        else:
+            self.gamma = min(max(self.gamma + self.gamma_miss, 0.0), 1.0)
+
+    def _credited(self) -> list:
+        if not self.authors_credit:
+            return list(self.buffer)
+        tau = self._acts_in_rally - 1  # the trial's step index at the outcome
+        if tau < self.memory:  # agent_cl.py:75-76: no update at all
+            return []
+        return self.buffer[: self.memory]
+
+    def learn(self, outcome: str) -> None:
+        if outcome not in (Outcome.HIT, Outcome.MISS):
+            raise ValueError(f"outcome must be 'hit' or 'miss', got {outcome!r}")
+        self.update_gamma(outcome)
+        w = 1.0 - 2.0 * self.gamma
+        for x, u in self._credited():
+            if self.authors_table:
+                if isinstance(x, (int, np.integer)):
+                    self.CL[u, x] += w
+                    col = np.maximum(self.CL[:, x], EPS)
+                    self.CL[:, x] = col / col.sum()
+                else:
+                    self.CL[u] += w * x
+                    np.maximum(self.CL, EPS, out=self.CL)
+                    self.CL /= self.CL.sum(axis=0, keepdims=True)
+            elif isinstance(x, (int, np.integer)):
+                self.CL[u, x] = max(self.CL[u, x] + w, self.cl_floor)
+            else:
+                self.CL[u] = np.maximum(self.CL[u] + w * x, self.cl_floor)
+        if not self.authors_credit:
+            self.buffer = []
+        if outcome == Outcome.MISS:
+            self._acts_in_rally = 0
+
+    def diagnostics(self) -> Dict[str, float]:
+        p = self._p
+        return {"p_up": float(p[0]), "p_down": float(p[1]), "p_stay": float(p[2]), "gamma": self.gamma,
+                "te_b": math.nan, "te_c": math.nan, "te_cl": float(np.sum(column_entropies(self.CL))),
+                "plan_ms": math.nan}
