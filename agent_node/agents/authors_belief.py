@@ -6,8 +6,11 @@ e276551 (main/pong_trials/trial_clmethod.py:71-91,118; main/pymdp/agent_cl.py:10
 359-373), written afresh and vectorised, never importing that code:
 
   * three hidden factors, ball-x (38), ball-y (8), paddle-y (8), and three modalities, each the identity of
-    one factor: A[m] = I + 1e-16 everywhere else, A learned with rate 1 (pA <- pA + o_m (x) qs) from the
-    posterior, not from the observed state;
+    one factor. The trial script fills A with 1e-16 and then assigns an identity to EVERY slice
+    (trial_clmethod.py:72-84), which overwrites the 1e-16s: A is exactly the identity, and since pymdp learns
+    A only where A > 0 (learning.py:55) and a column's diagonal alone normalises to 1, learning A (rate 1)
+    never changes it. So the joint likelihood is 1 at the observed state and 0 elsewhere, and
+    ln(L + 1e-16) is 0 there and ln(1e-16) = -36.84 everywhere else;
   * B per factor, every entry 1e-16 then normalised (uniform columns), learned with rate 1e16 from
     (qs, qs_prev); the three actions are attached to the BALL-X factor, ball-y and paddle-y have one control,
     so nothing in the model says that the action moves the paddle (docs/authors_code.md, defect 2);
@@ -17,9 +20,11 @@ e276551 (main/pong_trials/trial_clmethod.py:71-91,118; main/pymdp/agent_cl.py:10
   * the first act of a rally infers without learning (agent_cl.py:103-129), the others learn B, then A.
 The belief the agent acts on is the Kronecker product of the three marginals (2432, ball-x major).
 
-Why it matters (issue 11): because ln(L + 1e-16) of a wrong state is about -36.8 and ln(prior + 1e-16) of a
-never-seen transition about -36.8 too, a transition seen for the first time loses to the one B predicts and
-the posterior puts its mass on a state the game is not in; CFL then acts and learns in that state.
+Why it matters (issue 11): the mean-field sweep sees the likelihood only through E_{q_-f}[ln(L + 1e-16)],
+which from a spread q differs between a factor's levels by a fraction of 36.84 nats, while a never-seen
+transition has ln(prior + 1e-16) = -36.8 against 0 for the one B predicts (B learned at rate 1e16 is almost
+deterministic after one visit). Within 10 sweeps the posterior then often stays on the predicted state, or
+spread, and CFL acts and learns on it.
 """
 from __future__ import annotations
 
@@ -31,7 +36,6 @@ EPS = 1e-16
 N_FACTOR_STATES = (38, 8, 8)
 N_CONTROLS = (3, 1, 1)
 LR_B = 1e16  # trial_clmethod.py:118
-LR_A = 1.0  # pymdp default, agent.py:58
 FPI_ITER, FPI_DF_TOL = 10, 0.001  # agent.py:743-747
 
 
@@ -45,26 +49,16 @@ class AuthorsBelief:
 
     def __init__(self) -> None:
         ns = N_FACTOR_STATES
-        self.pA: List[np.ndarray] = []
-        for m, n in enumerate(ns):
-            a = np.full((n,) + ns, EPS)
-            idx = [slice(None)] * 4
-            for k in range(n):
-                idx[0], idx[1 + m] = k, k
-                a[tuple(idx)] = 1.0
-            self.pA.append(a)
-        # pA = A at the start (agent_cl.py:30-31), already normalised up to 1e-16; keep the column sums
-        self.colsum = [a.sum(axis=0) for a in self.pA]
         self.pB = [np.full((n, n, c), 1.0 / n) for n, c in zip(ns, N_CONTROLS)]  # 1e-16 normalised
         self.qs: List[np.ndarray] = [np.full(n, 1.0 / n) for n in ns]
         self.action: Optional[Sequence[int]] = None
 
     # --------------------------------------------------------------------------- inference
-    def likelihood(self, obs: Sequence[int]) -> np.ndarray:
-        """prod_m A[m][o_m] over the joint (38, 8, 8), A = pA / column sums."""
-        L = np.ones(N_FACTOR_STATES)
-        for m, o in enumerate(obs):
-            L *= self.pA[m][o] / self.colsum[m]
+    @staticmethod
+    def likelihood(obs: Sequence[int]) -> np.ndarray:
+        """prod_m A[m][o_m] over the joint (38, 8, 8) with A = identity: 1 at the observed state, 0 elsewhere."""
+        L = np.zeros(N_FACTOR_STATES)
+        L[tuple(int(o) for o in obs)] = 1.0
         return L
 
     def prior(self) -> List[np.ndarray]:
@@ -96,14 +90,11 @@ class AuthorsBelief:
 
     # --------------------------------------------------------------------------- learning
     def learn(self, obs: Sequence[int], qs_prev: List[np.ndarray]) -> None:
-        """update_B(qs_prev) then update_A(obs) (agent_cl.py:143-147), with the current qs and action."""
+        """update_B(qs_prev) (agent_cl.py:143-145) with the current qs and the previous action; update_A
+        (agent_cl.py:147) is a no-op on this A (see the module docstring)."""
         for f in range(3):
             u = int(self.action[f])
             self.pB[f][:, :, u] += LR_B * np.outer(self.qs[f], qs_prev[f])  # B > 0 everywhere: no mask
-        q_all = self.qs[0][:, None, None] * self.qs[1][None, :, None] * self.qs[2][None, None, :]
-        for m, o in enumerate(obs):
-            self.pA[m][o] += LR_A * q_all
-            self.colsum[m] += LR_A * q_all
 
     def joint(self) -> np.ndarray:
         """The Kronecker product of the marginals (2432), ball-x major, paddle-y minor."""
