@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Tuple
+from typing import Dict, Mapping, Optional, Tuple
 
 from rig_interfaces.config import SessionConfig
 from rig_interfaces.contract import Condition
@@ -108,6 +108,7 @@ class SweepSpec:
     tick_s: float = 0.06
     via: str = "in-process"
     preset: Optional[str] = None
+    switches: Mapping[str, str] = field(default_factory=dict)  # authors'-code switches (rig_interfaces/profile.py)
 
     def __post_init__(self) -> None:
         if not self.groups:
@@ -124,7 +125,7 @@ class SweepSpec:
     def config(self, group: Group, seed: int) -> SessionConfig:
         return SessionConfig(seed=seed, agent=group.agent, agent_params=dict(group.params),
                              condition=self.condition, episodes=self.episodes, minutes=self.minutes,
-                             tick_s=self.tick_s)
+                             tick_s=self.tick_s, switches=dict(self.switches))
 
 
 def spec_from_preset(preset: str, **overrides) -> SweepSpec:

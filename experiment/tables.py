@@ -82,7 +82,7 @@ def write_tables(spec: SweepSpec, tasks: List["Task"], out_dir: Path, failures: 
         "preset": spec.preset,
         "groups": [dict(g.to_dict(), cache_key=next(t.key for t in tasks if t.group == g)) for g in spec.groups],
         "seeds": list(spec.seeds), "episodes": spec.episodes, "minutes": spec.minutes,
-        "condition": spec.condition, "tick_s": spec.tick_s, "via": spec.via,
+        "condition": spec.condition, "tick_s": spec.tick_s, "via": spec.via, "switches": dict(spec.switches),
         "session_config_example": tasks[0].cfg.to_dict(),
         "source_fingerprint": fingerprint, "git": git_state(), "python": sys.version.split()[0],
         "platform": platform.platform(), "versions": package_versions(),
@@ -149,7 +149,8 @@ def reproduce_command(spec: SweepSpec) -> str:
     contiguous = list(seeds) == list(range(seeds[0], seeds[0] + len(seeds)))
     seed_part = f"--seeds {len(seeds)} --first-seed {seeds[0]}" if contiguous else f"(seeds {list(seeds)})"
     return (f"rig experiment --groups {','.join(g.name for g in spec.groups)} {seed_part} {length} "
-            f"--condition {spec.condition} --via {spec.via} --out DIR")
+            f"--condition {spec.condition} --via {spec.via}"
+            + "".join(f" --switch {k}={v}" for k, v in sorted(spec.switches.items())) + " --out DIR")
 
 
 def package_versions() -> Dict[str, str]:

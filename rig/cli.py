@@ -26,6 +26,24 @@ def _key_value(text: str):
     return key.strip(), value.strip()
 
 
+def add_profile_arguments(parser) -> None:
+    """--profile and --switch, shared by `rig run` and `rig experiment` (rig_interfaces/profile.py)."""
+    from rig_interfaces.profile import PROFILES
+
+    parser.add_argument("--profile", choices=sorted(PROFILES), default=None,
+                        help="authors: every choice of the authors' code that has a switch (docs/fidelity.md); "
+                             "default: the corrected rig and agents")
+    parser.add_argument("--switch", action="append", default=[], metavar="NAME=VALUE",
+                        help="set one authors'-code switch (repeatable; applied after --profile)")
+
+
+def profile_switches(args) -> dict:
+    """The switches of --profile and --switch; ValueError (one line) for an unknown name or value."""
+    from rig_interfaces.profile import resolve
+
+    return resolve(args.profile, args.switch)
+
+
 def _version_text() -> str:
     """`rig --version`: this package's version and the ROS distro, from the installed metadata (rclpy is never
     imported for it)."""
@@ -85,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         run.add_argument(flag, type=positive_float, default=top, metavar=unit.upper(),
                          help=f"safety envelope: refuse any frame above this {what} (default and maximum: the "
                               f"rig's {top:g} {unit}; it can be lowered, never raised)")
+    add_profile_arguments(run)
     run.add_argument("--out", type=Path, default=None, help="session folder (default runs/<time>-<agent>-s<seed>)")
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
@@ -171,7 +190,8 @@ def cmd_run(args) -> int:
         cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
                             episodes=args.episodes if args.episodes or args.minutes else 70,
                             minutes=args.minutes, envelope=envelope,
-                            external_node=args.external_node if external else "")
+                            external_node=args.external_node if external else "",
+                            switches=profile_switches(args))
     except ValueError as exc:
         fail(str(exc))
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"

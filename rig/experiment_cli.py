@@ -78,6 +78,9 @@ def add_parsers(sub) -> None:
                     help="when DP-T groups re-plan: after every hit / miss and rally start (default; fast) or "
                          "whenever the model changed, i.e. every tick (the dp agent's own default; ~2 h for the "
                          "paper preset on 2 cores)")
+    from rig.cli import add_profile_arguments
+
+    add_profile_arguments(ex)
     ex.add_argument("--no-progress", action="store_true", help="no progress bar")
     ex.add_argument("--report", action="store_true", help="write the report (default options) when done")
 
@@ -96,11 +99,14 @@ def cmd_experiment(args) -> int:
     from experiment.executors import run_sweep
     from experiment.spec import SweepError, spec_from_preset
 
+    from rig.cli import profile_switches
+
     try:
+        switches = profile_switches(args)
         spec = spec_from_preset(args.preset, groups=args.groups, seeds=args.seeds, first_seed=args.first_seed,
                                 episodes=args.episodes, minutes=args.minutes, condition=args.condition,
-                                via=args.via, dp_replan=args.dp_replan)
-    except SweepError as exc:
+                                via=args.via, dp_replan=args.dp_replan, switches=switches)
+    except (SweepError, ValueError) as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
     if args.via == "graph":
         if args.scheduler:

@@ -46,4 +46,4 @@ class AuthorsBinsEncoder(StimEncoder):
 
     def sensory_frame(self, state):
         return self._sensory(state.tick, authors_ball_x_bin(state.ball_x), authors_y_bin(state.ball_y),
-                             authors_y_bin(int((2 * state.paddle_y) / 2)))
+                             authors_y_bin(state.paddle_y))  # int() of the centre, as pong_statetoobs.py:48

@@ -1,0 +1,43 @@
+"""--profile / --switch on `rig run` and `rig experiment`: they reach the session, bad ones get one line."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rig(*args):
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "--in-process", "--switch", "nope=1"], "unknown switch 'nope'"),
+    (["run", "--in-process", "--switch", "belief=maybe"], "switch belief must be one of observation, authors"),
+    (["run", "--in-process", "--switch", "belief"], "--switch takes NAME=VALUE"),
+    (["run", "--in-process", "--profile", "mine"], "invalid choice: 'mine'"),
+    (["experiment", "--out", "/tmp/never-used", "--switch", "bins=wide"], "switch bins must be one of rig, authors"),
+])
+def test_bad_switches_are_refused_in_one_line(args, message):
+    r = rig(*args)
+    assert r.returncode != 0 and message in r.stderr
+    assert len([line for line in r.stderr.splitlines() if "error" in line]) == 1
+
+
+def test_run_with_the_authors_profile_records_its_switches(tmp_path):
+    r = rig("run", "--in-process", "--agent", "cfl", "--memory", "2", "--episodes", "3", "--profile", "authors",
+            "--switch", "belief=observation", "--out", str(tmp_path / "s"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    config = json.loads((tmp_path / "s" / "metrics.json").read_text())["config"]
+    assert config["switches"]["bins"] == "authors" and "belief" not in config["switches"]
+
+
+@pytest.mark.slow
+def test_experiment_with_a_switch_keeps_it_in_config_json(tmp_path):
+    r = rig("experiment", "--preset", "quick", "--groups", "CFL-1", "--seeds", "1", "--episodes", "3",
+            "--switch", "gamma_update=clip", "--out", str(tmp_path / "x"), "--no-progress", "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    config = json.loads((tmp_path / "x" / "config.json").read_text())
+    assert config["switches"] == {"gamma_update": "clip"}
