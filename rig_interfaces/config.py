@@ -197,8 +197,8 @@ def build_agent(cfg: SessionConfig, agent: Optional[Agent] = None) -> Agent:
 # which switches each agent reads (rig_interfaces/profile.py), and the class that reads them
 _AGENT_SWITCHES = {
     "cfl": ("belief", "action_precision", "gamma_update", "cl_table", "cl_credit"),
-    "aif": ("efe_modalities", "c_sign"),
-    "dp": ("dp_plan", "c_sign"),
+    "aif": ("efe_modalities", "c_sign", "action_precision"),
+    "dp": ("dp_plan", "dp_risk", "c_sign", "action_precision"),
 }
 _AUTHORS_AGENTS = {"cfl": AuthorsCflAgent, "aif": AuthorsAifAgent, "dp": AuthorsDpAgent}
 

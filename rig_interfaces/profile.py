@@ -26,7 +26,6 @@ class Switch:
     part: str  # which core reads it: engine, encoder, cfl, aif, dp, timing
     source: str  # file:line in the authors' snapshot
     what: str  # one line: what the authors' value does
-    implemented: bool = True  # False: registered with its source, the authors' value refused (docs/fidelity.md)
 
 
 _SWITCHES = (
@@ -58,8 +57,9 @@ _SWITCHES = (
            "main/pymdp/agent_cl.py:103-159; trial_clmethod.py:71-91,118; pymdp/algos/fpi.py:10-142",
            "CFL acts and learns on the Kronecker product of three pymdp fixed-point posteriors (A = I + 1e-16 "
            "learned at rate 1, all-1e-16 B learned at rate 1e16, the action attached to ball-x)"),
-    Switch("action_precision", ("once", "twice-1024"), "once", "twice-1024", "cfl",
-           "main/pymdp/agent_cl.py:65-68; pymdp/control.py:561-564; trial_clmethod.py:116",
+    Switch("action_precision", ("once", "twice-1024"), "once", "twice-1024", "agents",
+           "main/pymdp/agent_cl.py:65-68; pymdp/agent_dpefe.py:146; pymdp/control.py:561-564; "
+           "trial_clmethod.py:116; trial_dpefe.py:117",
            "softmax(1024 x) of the scores, then softmax(1024 ln p) again inside sample_action: about argmax"),
     Switch("gamma_update", ("step", "clip"), "step", "clip", "cfl",
            "main/pymdp/agent_cl.py:70-72; trial_clmethod.py:153-159",
@@ -85,7 +85,7 @@ _SWITCHES = (
            "DP plans once per rally, at its first act (on the stale observation), and acts from that plan"),
     Switch("dp_risk", ("once", "per-modality"), "once", "per-modality", "dp",
            "main/pymdp/agent_dpefe.py:118-139 (the future term is added inside the loop over modalities)",
-           "the expected future free energy is added once per modality, three times in all", implemented=False),
+           "the expected future free energy is added once per modality, three times in all"),
     Switch("dp_horizon", ("steps", "paper"), "steps", "paper", "dp",
            "main/pymdp/agent_dpefe.py:109,125 (G has N-1 slices, k = T-2 .. 0)",
            "a horizon T looks T-1 steps ahead (the paper's convention: the goal at time T); T = 1 is refused"),
@@ -106,7 +106,7 @@ SWITCHES: Dict[str, Switch] = {s.name: s for s in _SWITCHES}
 SWITCH_PREFIX = "switch."
 PROFILES: Dict[str, Dict[str, str]] = {
     "corrected": {},
-    "authors": {s.name: s.authors for s in _SWITCHES if s.implemented},
+    "authors": {s.name: s.authors for s in _SWITCHES},
 }
 
 
@@ -118,9 +118,6 @@ def check_switch(name: str, value) -> str:
     text = str(value)
     if text not in sw.values:
         raise ValueError(f"switch {name} must be one of {', '.join(sw.values)}, got {text!r}")
-    if not sw.implemented and text != sw.default:
-        raise ValueError(f"switch {name}={text} is registered (source: {sw.source.split(' ')[0]}) but not "
-                         f"implemented yet; only {name}={sw.default} runs")
     return text
 
 

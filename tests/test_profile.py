@@ -28,12 +28,12 @@ def test_every_switch_names_its_values_default_authors_value_and_a_source_line()
     for sw in profile.SWITCHES.values():
         assert sw.default in sw.values and sw.authors in sw.values and sw.default != sw.authors
         assert re.search(r"main/\S+\.py:\d+", sw.source), sw.name
-    assert profile.PROFILES["authors"] == {s.name: s.authors for s in profile.SWITCHES.values() if s.implemented}
+    assert profile.PROFILES["authors"] == {s.name: s.authors for s in profile.SWITCHES.values()}
 
 
 @pytest.mark.parametrize("text, message", [
     ("nope=1", "unknown switch 'nope'"), ("belief=maybe", "switch belief must be one of observation, authors"),
-    ("belief", "--switch takes NAME=VALUE"), ("dp_risk=per-modality", "not implemented yet"),
+    ("belief", "--switch takes NAME=VALUE"), ("dp_risk=twice", "must be one of once, per-modality"),
 ])
 def test_bad_switches_get_one_line(text, message):
     with pytest.raises(ValueError, match=re.escape(message)) as exc:
@@ -339,3 +339,42 @@ def test_authors_timing_minute_clock_half_split_and_per_minute_mean():
         minutes.setdefault(int(20 * (1000 + 100 * (k + 1)) / 2500), []).append(0)
     assert authors[1] == pytest.approx(np.mean([np.mean(v) for v in minutes.values()]))
     assert per_rally != authors
+
+
+def _dp(**kw):
+    a = AuthorsDpAgent(**kw)
+    a.reset(np.random.default_rng(0))
+    rng = np.random.default_rng(2)
+    for _ in range(300):  # some model: random transitions and outcomes
+        a.act(Observation(int(rng.integers(38)), int(rng.integers(8)), int(rng.integers(8))))
+        if rng.random() < 0.05:
+            a.learn("hit" if rng.random() < 0.5 else "miss")
+    return a
+
+
+def test_dp_risk_per_modality_counts_the_future_three_times():
+    from agent_node.agents.model import risk_all_states
+    once, thrice = _dp(horizon=2), _dp(horizon=2, dp_risk="per-modality")
+    thrice.B, thrice.prefs = once.B, once.prefs  # the same model
+    once.plan(), thrice.plan()
+    K = risk_all_states(once.B, once.prefs)
+    assert np.allclose(thrice.G - K, 3 * (once.G - K)) and not np.allclose(once.G, K)
+
+
+def test_dp_plan_episode_acts_on_slice_k_at_the_rally_s_kth_act():
+    a = _dp(horizon=3, dp_plan="episode")
+    a.learn("miss")
+    seen = []
+    for _ in range(4):
+        a.act(OBS)
+        seen.append(a._p.copy())
+    from agent_node.agents.model import softmax3
+    for k, expect_slice in enumerate((0, 1, 2, 0)):
+        assert np.allclose(seen[k], softmax3(a.G_slices[expect_slice][:, OBS.index].tolist(), 1.0))
+    assert not np.allclose(a.G_slices[0], a.G_slices[1])
+
+
+def test_dp_action_precision_twice_is_about_argmax():
+    a = _dp(horizon=2, action_precision="twice-1024")
+    a.act(OBS)
+    assert a._p.max() > 0.999
