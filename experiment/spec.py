@@ -21,6 +21,9 @@ PAPER_GROUPS: Tuple[str, ...] = ("random", "AIF-1", "DP-2", "DP-5", "DP-10", "DP
 PRESETS: Dict[str, dict] = {
     "paper": {"groups": PAPER_GROUPS, "seeds": 100, "episodes": 70},
     "quick": {"groups": PAPER_GROUPS, "seeds": 10, "episodes": 70},
+    # each claim's groups under the authors' profile, the corrected agents and every switch flipped alone from
+    # each side (experiment/ablation.py builds the groups; ~25 min on 2 cores)
+    "ablation": {"groups": None, "seeds": 8, "episodes": 70},
 }
 # The path a session took. It enters the cache key and the report; which code runs the session is the
 # runner's business (experiment.executors.run_sweep), not the spec's.
@@ -45,9 +48,14 @@ class Group:
     name: str
     agent: str
     params: Dict[str, object] = field(default_factory=dict)
+    # a group's own authors'-code switches (the ablation's variants); None: the sweep's (--profile / --switch)
+    switches: Optional[Mapping[str, str]] = None
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "agent": self.agent, "params": dict(self.params)}
+        d = {"name": self.name, "agent": self.agent, "params": dict(self.params)}
+        if self.switches is not None:
+            d["switches"] = dict(self.switches)
+        return d
 
 
 _GROUP_RE = re.compile(r"^(DP|CFL)-(\d+)$", re.IGNORECASE)
@@ -90,6 +98,8 @@ def parse_groups(text_or_names, dp_replan: str = DP_SWEEP_REPLAN) -> Tuple[Group
 def cost_rank(group: Group) -> float:
     """A rough cost order (DP planning >> model learning >> CFL / random), used only to start the slowest
     sessions first so the pool is not left waiting on a long tail."""
+    if group.switches and group.switches.get("belief") == "authors":
+        return 200.0  # the authors' CFL belief: a pymdp inference per step
     if group.agent == "dp":
         return 100.0 + float(group.params.get("horizon", 2))
     return {"aif": 10.0, "cfl": 1.0}.get(group.agent, 0.0)
@@ -123,9 +133,10 @@ class SweepSpec:
             raise SweepError(f"via must be one of {VIAS}, got {self.via!r}")
 
     def config(self, group: Group, seed: int) -> SessionConfig:
+        switches = self.switches if group.switches is None else group.switches
         return SessionConfig(seed=seed, agent=group.agent, agent_params=dict(group.params),
                              condition=self.condition, episodes=self.episodes, minutes=self.minutes,
-                             tick_s=self.tick_s, switches=dict(self.switches))
+                             tick_s=self.tick_s, switches=dict(switches))
 
 
 def spec_from_preset(preset: str, **overrides) -> SweepSpec:
@@ -134,6 +145,12 @@ def spec_from_preset(preset: str, **overrides) -> SweepSpec:
     if preset not in PRESETS:
         raise SweepError(f"unknown preset {preset!r}; valid presets: {', '.join(PRESETS)}")
     p = dict(PRESETS[preset])
+    if preset == "ablation":
+        from experiment.ablation import ablation_groups
+
+        if overrides.get("switches"):
+            raise SweepError("the ablation preset sets every group's switches itself; drop --profile / --switch")
+        p["groups"] = ablation_groups()
     groups = overrides.pop("groups", None) or p["groups"]
     n_seeds = overrides.pop("seeds", None) or p["seeds"]
     first_seed = overrides.pop("first_seed", 0)

@@ -148,7 +148,11 @@ def cmd_experiment(args) -> int:
     if len(res.failures) > 20:
         print(f"  ... {len(res.failures) - 20} more in {args.out / 'failures.csv'}")
     print(f"tables: {args.out}/rallies.csv, diagnostics.csv, sessions.csv, failures.csv, config.json")
-    if args.report:
+    if args.report and spec.preset == "ablation":
+        from experiment.ablation import write_ablation_report
+
+        print(f"report: {write_ablation_report(args.out)}")
+    elif args.report:
         from experiment.report import write_report
 
         print(f"report: {write_report(args.out)}")
@@ -161,6 +165,11 @@ def cmd_report(args) -> int:
     from experiment.report import ReportError, write_report
 
     try:
+        if _preset_of(args.dir) == "ablation":  # its groups are variants of a claim: the ablation's own table
+            from experiment.ablation import write_ablation_report
+
+            print(f"report: {write_ablation_report(args.dir)}")
+            return 0
         path = write_report(args.dir, timing=args.timing, aggregation=args.aggregation)
     except ReportError as exc:
         raise SystemExit(f"rig report: error: {exc}")
@@ -169,6 +178,15 @@ def cmd_report(args) -> int:
     print(f"report: {path}")
     print(f"figures: {path.parent / ('figures' + path.stem[len('report'):])}/")
     return 0
+
+
+def _preset_of(out_dir) -> str:
+    import json
+
+    try:
+        return json.loads((Path(out_dir) / "config.json").read_text()).get("preset") or ""
+    except (OSError, ValueError):
+        return ""  # write_report gives the reason
 
 
 COMMANDS = {"experiment": cmd_experiment, "report": cmd_report}
