@@ -1,0 +1,46 @@
+"""The ablation preset: its groups, and the rule that names the switch carrying a claim (a made-up sweep)."""
+from types import SimpleNamespace
+
+from experiment.ablation import CLAIMS, ablation_groups, carriers, claim_rows, session_switches, variants
+from experiment.spec import spec_from_preset
+from rig_interfaces import profile
+
+
+def test_every_variant_flips_exactly_one_switch_from_its_side():
+    names = session_switches("cfl")
+    assert "belief" in names and "dp_plan" not in names and "minute_clock" not in names
+    authors = dict(variants("cfl"))["authors"]
+    for label, sw in variants("cfl"):
+        if label.startswith("authors -"):
+            assert set(authors) - set(sw) == {label.split(" -")[1]}
+        if label.startswith("corrected +"):
+            assert list(sw) == [label.split(" +")[1]]
+    spec = spec_from_preset("ablation", seeds=1)
+    assert spec.groups == ablation_groups()
+    cfg = spec.config(next(g for g in spec.groups if g.name == "CFL-4 @corrected +belief"), 0)
+    assert cfg.switches == {"belief": "authors"} and cfg.agent_params == {"memory": 4}
+
+
+def _episodes(learning: bool, seed: int):
+    out, tick = [], 0
+    for i in range(20):
+        hits = (0 if i < 5 else 3 + seed % 2) if learning else 1
+        steps = 50 + 250 * (hits > 0) if learning else 100
+        out.append(SimpleNamespace(hits=hits, start_tick=tick, end_tick=tick + steps, start_s=tick * 0.06))
+        tick += steps + 160
+    return out
+
+
+def test_the_switch_whose_flip_breaks_the_claim_is_named():
+    claim = CLAIMS[0]  # CFL-4 learns
+    episodes = {}
+    for label, _ in variants("cfl"):
+        learning = label.startswith("authors") and label != "authors -belief"
+        for seed in range(8):
+            episodes[(f"CFL-4 @{label}", seed)] = _episodes(learning, seed)
+    rows = claim_rows({"episodes": episodes}, claim)
+    by = {r["variant"]: r for r in rows}
+    assert by["authors"]["holds"] and not by["corrected"]["holds"] and by["authors"]["n"] == 8
+    need, alone = carriers(rows)
+    assert need == ["belief"] and alone == []
+    assert set(profile.PROFILES["authors"]) >= set(session_switches("cfl"))
