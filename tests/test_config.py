@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from agent_node.agents import agent_parameters
 from rig.loop import run_session
 from rig_interfaces import contract as c
+from rig_interfaces import profile
 from rig_interfaces.config import SessionConfig, build_encoder, from_parameters, parameter_defaults, to_parameters
 from stim_encoder.encoding import RIG_MAXIMA, SafetyEnvelope, StimulusCode
 
@@ -116,7 +117,9 @@ def test_every_setting_of_the_config_is_a_parameter_of_the_nodes():
     covered = {k for k in CHANGES if "<" not in k} | {f"agent.{k}" for k in agent_parameters("cfl")}
     # external_node names the outside agent of `agent = external`, which has no in-process session to change:
     # tests/test_bridge.py covers it through the graph (the declared node plays, any other name is foreign)
-    assert names <= covered | {"external_node"}
+    # switch.<name>: each is shown to change a session (or, for the timing switches, the analysis) in
+    # tests/test_profile.py, on sessions long enough for the choice to matter
+    assert names <= covered | {"external_node"} | {f"switch.{n}" for n in profile.SWITCHES}
 
 
 @pytest.mark.parametrize("setting", sorted(CHANGES))

@@ -378,3 +378,23 @@ def test_dp_action_precision_twice_is_about_argmax():
     a = _dp(horizon=2, action_precision="twice-1024")
     a.act(OBS)
     assert a._p.max() > 0.999
+
+
+# tested on the core above only: rally_cap needs a 101-hit rally; the timing switches change no session; and
+# paddle_limits moves the paddle at most one thrust (10 px) past a wall, inside the same 75-px bin, so with the
+# rig's bins it changes no frame of a 70-episode session (measured) and only rarely a hit
+SESSION_ONLY_IN_TESTS_ABOVE = {"rally_cap", "minute_clock", "half_split", "aggregation", "paddle_limits"}
+
+
+@pytest.mark.parametrize("name", sorted(set(profile.SWITCHES) - SESSION_ONLY_IN_TESTS_ABOVE))
+def test_every_session_switch_changes_a_session(name):
+    """Each switch, alone at its authors' value, changes what a session of an agent that reads it does."""
+    from rig.loop import run_session
+    part = profile.SWITCHES[name].part
+    agent, params = {"aif": ("aif", {}), "dp": ("dp", {"horizon": 3, "replan": "outcome"})}.get(part, ("cfl", {"memory": 4}))
+    base = SessionConfig(seed=3, agent=agent, agent_params=params, episodes=12)
+    changed = SessionConfig(seed=3, agent=agent, agent_params=params, episodes=12,
+                            switches={name: profile.SWITCHES[name].authors})
+    fa, fb = [], []
+    a, b = run_session(base, on_frame=fa.append), run_session(changed, on_frame=fb.append)
+    assert (a.actions, a.ticks, fa) != (b.actions, b.ticks, fb), f"{name} has no effect"
