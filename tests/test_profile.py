@@ -398,3 +398,32 @@ def test_every_session_switch_changes_a_session(name):
     fa, fb = [], []
     a, b = run_session(base, on_frame=fa.append), run_session(changed, on_frame=fb.append)
     assert (a.actions, a.ticks, fa) != (b.actions, b.ticks, fb), f"{name} has no effect"
+
+
+def test_the_closed_form_belief_equals_pymdps_tensor_sweep():
+    """fpi.py:105-142 written out on the (38, 8, 8) tensor, as pymdp does it, against the closed form."""
+    b = authors_belief.AuthorsBelief()
+    rng = np.random.default_rng(4)
+    for step in range(40):
+        obs = (int(rng.integers(38)), int(rng.integers(8)), int(rng.integers(8)))
+        if step % 3 == 0:
+            obs = (min(step, 37), 3, 3)  # some learnable regularity
+        log_l = np.log(b.likelihood(obs) + 1e-16)
+        log_p = [np.log(p + 1e-16) for p in b.prior()]
+        qs = [np.full(n, 1.0 / n) for n in (38, 8, 8)]
+        prev = authors_belief._free_energy(qs, log_p)
+        it, dF = 0, 1.0
+        while it < 10 and dF >= 0.001:
+            LL = log_l * (qs[0][:, None, None] * qs[1][None, :, None] * qs[2][None, None, :])
+            marg = (LL.sum(axis=(1, 2)), LL.sum(axis=(0, 2)), LL.sum(axis=(0, 1)))
+            qs = [authors_belief._softmax(marg[f] / qs[f] + log_p[f]) for f in range(3)]
+            q_all = qs[0][:, None, None] * qs[1][None, :, None] * qs[2][None, None, :]
+            vfe = authors_belief._free_energy(qs, log_p) - float(np.sum(log_l * q_all))
+            dF, prev, it = abs(prev - vfe), vfe, it + 1
+        qs_prev = [q.copy() for q in b.qs]
+        got = b.infer(obs)
+        for q_ref, q in zip(qs, got):
+            assert np.allclose(q, q_ref, atol=1e-10)
+        if step:
+            b.learn(obs, qs_prev)
+        b.action = (int(rng.integers(3)), 0, 0)

@@ -33,6 +33,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 EPS = 1e-16
+LOG_EPS = float(np.log(EPS))  # ln(0 + 1e-16): a state the observation rules out
 N_FACTOR_STATES = (38, 8, 8)
 N_CONTROLS = (3, 1, 1)
 LR_B = 1e16  # trial_clmethod.py:118
@@ -50,6 +51,7 @@ class AuthorsBelief:
     def __init__(self) -> None:
         ns = N_FACTOR_STATES
         self.pB = [np.full((n, n, c), 1.0 / n) for n, c in zip(ns, N_CONTROLS)]  # 1e-16 normalised
+        self.colsum = [pb.sum(axis=0) for pb in self.pB]  # (n, c): B = pB / colsum, kept as pB grows
         self.qs: List[np.ndarray] = [np.full(n, 1.0 / n) for n in ns]
         self.action: Optional[Sequence[int]] = None
 
@@ -66,25 +68,35 @@ class AuthorsBelief:
             return [np.full(n, 1.0 / n) for n in N_FACTOR_STATES]  # D, uniform
         out = []
         for f, (pb, q) in enumerate(zip(self.pB, self.qs)):
-            b = pb[:, :, int(self.action[f])]
-            out.append((b / b.sum(axis=0, keepdims=True)) @ q)
+            u = int(self.action[f])
+            out.append(pb[:, :, u] @ (q / self.colsum[f][:, u]))  # B_u q, B_u = pB_u / its column sums
         return out
 
     def infer(self, obs: Sequence[int]) -> List[np.ndarray]:
-        log_l = np.log(self.likelihood(obs) + EPS)
+        """The fixed-point sweeps of fpi.py:105-142, in closed form for this likelihood.
+
+        ln(L + 1e-16) is 0 at the observed joint state o and ln(1e-16) everywhere else, so
+            E_{q_-f}[ln(L + 1e-16)](k) = ln(1e-16) (1 - [k = o_f] prod_{g != f} q_g(o_g))
+        and the accuracy E_q[ln(L + 1e-16)] = ln(1e-16) (1 - prod_g q_g(o_g)): the same numbers as pymdp's
+        sum over the 2432-state tensor divided by q_f (agreement ~1e-13, tests/test_profile.py), in O(54)."""
+        o = [int(x) for x in obs]
         log_p = [np.log(p + EPS) for p in self.prior()]
         qs = [np.full(n, 1.0 / n) for n in N_FACTOR_STATES]
         prev = _free_energy(qs, log_p)
         it, dF = 0, 1.0
-        with np.errstate(divide="ignore", invalid="ignore", under="ignore"):
-            while it < FPI_ITER and dF >= FPI_DF_TOL:
-                q_all = qs[0][:, None, None] * qs[1][None, :, None] * qs[2][None, None, :]
-                LL = log_l * q_all
-                marg = (LL.sum(axis=(1, 2)), LL.sum(axis=(0, 2)), LL.sum(axis=(0, 1)))
-                qs = [_softmax(marg[f] / qs[f] + log_p[f]) for f in range(3)]  # Jacobi: old q in the divisor
-                vfe = _free_energy(qs, log_p, log_l)
-                dF, prev = abs(prev - vfe), vfe
-                it += 1
+        while it < FPI_ITER and dF >= FPI_DF_TOL:
+            at = [q[of] for q, of in zip(qs, o)]
+            new = []
+            for f in range(3):
+                others = at[(f + 1) % 3] * at[(f + 2) % 3]
+                qL = np.full(N_FACTOR_STATES[f], LOG_EPS)
+                qL[o[f]] = LOG_EPS * (1.0 - others)
+                new.append(_softmax(qL + log_p[f]))  # Jacobi: every factor from the old q
+            qs = new
+            accuracy = LOG_EPS * (1.0 - qs[0][o[0]] * qs[1][o[1]] * qs[2][o[2]])
+            vfe = _free_energy(qs, log_p) - accuracy
+            dF, prev = abs(prev - vfe), vfe
+            it += 1
         self.qs = qs
         return qs
 
@@ -95,18 +107,17 @@ class AuthorsBelief:
         for f in range(3):
             u = int(self.action[f])
             self.pB[f][:, :, u] += LR_B * np.outer(self.qs[f], qs_prev[f])  # B > 0 everywhere: no mask
+            self.colsum[f][:, u] += LR_B * qs_prev[f] * self.qs[f].sum()
 
     def joint(self) -> np.ndarray:
         """The Kronecker product of the marginals (2432), ball-x major, paddle-y minor."""
-        return np.kron(np.kron(self.qs[0], self.qs[1]), self.qs[2])
+        q0, q1, q2 = self.qs
+        return (q0[:, None, None] * q1[None, :, None] * q2[None, None, :]).ravel()
 
 
-def _free_energy(qs, log_p, log_l=None) -> float:
-    """maths.py:359-373: sum_f q_f . ln(q_f + 1e-16) - q_f . ln prior_f, minus the accuracy E_q[ln L]."""
+def _free_energy(qs, log_p) -> float:
+    """maths.py:359-370: sum_f q_f . ln(q_f + 1e-16) - q_f . ln prior_f (the caller subtracts the accuracy)."""
     F = 0.0
     for q, lp in zip(qs, log_p):
         F += float(q @ np.log(q + EPS)) - float(q @ lp)
-    if log_l is not None:
-        q_all = qs[0][:, None, None] * qs[1][None, :, None] * qs[2][None, None, :]
-        F -= float(np.sum(log_l * q_all))
     return F

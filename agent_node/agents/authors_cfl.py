@@ -66,6 +66,8 @@ class AuthorsCflAgent(Agent):
         self._p = np.full(N_ACTIONS, 1.0 / N_ACTIONS)
         self._acts_in_rally = 0
         self.belief = AuthorsBelief() if self.belief_kind == "authors" else None
+        self._log_cl = None
+        self._te_cl = None
         self.wrong_belief_steps = 0  # acts whose belief put >= 0.5 on a state that is not the observed one
         self.acts = 0
 
@@ -91,7 +93,9 @@ class AuthorsCflAgent(Agent):
     def _scores(self, x) -> np.ndarray:
         if isinstance(x, (int, np.integer)):
             return np.log(self.CL[:, x])
-        return np.log(self.CL) @ x
+        if self._log_cl is None:  # ln CL, kept until the next update
+            self._log_cl = np.log(self.CL)
+        return self._log_cl @ x
 
     def act(self, observation: Optional[Observation]) -> Action:
         self.acts += 1
@@ -155,6 +159,7 @@ class AuthorsCflAgent(Agent):
             raise ValueError(f"outcome must be 'hit' or 'miss', got {outcome!r}")
         self.update_gamma(outcome)
         w = 1.0 - 2.0 * self.gamma
+        self._log_cl = self._te_cl = None
         for x, u in self._credited():
             if self.authors_table:
                 if isinstance(x, (int, np.integer)):
@@ -174,8 +179,13 @@ class AuthorsCflAgent(Agent):
         if outcome == Outcome.MISS:
             self._acts_in_rally = 0
 
+    def _total_entropy(self) -> float:
+        if self._te_cl is None:  # TE(CL), recomputed only after CL changed
+            self._te_cl = float(np.sum(column_entropies(self.CL)))
+        return self._te_cl
+
     def diagnostics(self) -> Dict[str, float]:
         p = self._p
         return {"p_up": float(p[0]), "p_down": float(p[1]), "p_stay": float(p[2]), "gamma": self.gamma,
-                "te_b": math.nan, "te_c": math.nan, "te_cl": float(np.sum(column_entropies(self.CL))),
+                "te_b": math.nan, "te_c": math.nan, "te_cl": self._total_entropy(),
                 "plan_ms": math.nan}
