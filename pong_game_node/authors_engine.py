@@ -13,10 +13,10 @@ keyword argument here, named as its switch; with every argument at its default t
     wall_bounce      reflect (rig) | flip: a wall flips the velocity only (readState.py:448-454); the ball is
                      left where it is (outside the field for a step, the far wall included).
     serve_paddle     stay (rig) | centre: each serve re-centres the paddle, at rest (readState.py:404-412).
-    first_observation serve (rig) | stale: the state shown at a serve is the last state of the rally before
+    first_observation current (rig) | stale: the state shown at a serve is the last state of the rally before
                      (pongGymEnv.py:189-194: reset returns the previous step's observation); the game itself
                      plays on from the fresh serve.
-    rally_cap        none (rig) | 101: a rally ends after its 101st hit (trial scripts: `if reward > 100:
+    rally_cap        off (rig) | 101: a rally ends after its 101st hit (trial scripts: `if reward > 100:
                      done = True`): the hit is signalled, then the next serve comes on the next step, with no
                      miss and no wait.
 """
@@ -35,8 +35,8 @@ ENGINE_CHOICES = {
     "paddle_limits": ("after-move", "before-move"),
     "wall_bounce": ("reflect", "flip"),
     "serve_paddle": ("stay", "centre"),
-    "first_observation": ("serve", "stale"),
-    "rally_cap": ("none", "101"),
+    "first_observation": ("current", "stale"),
+    "rally_cap": ("off", "101"),
 }
 AUTHORS_RALLY_CAP = 101
 
@@ -45,8 +45,8 @@ class AuthorsPongGame(PongGame):
     """PongGame with the authors' engine choices, each a keyword (default: the rig's)."""
 
     def __init__(self, *args, collision_order: str = "move-then-check", paddle_limits: str = "after-move",
-                 wall_bounce: str = "reflect", serve_paddle: str = "stay", first_observation: str = "serve",
-                 rally_cap: str = "none", **kwargs) -> None:
+                 wall_bounce: str = "reflect", serve_paddle: str = "stay", first_observation: str = "current",
+                 rally_cap: str = "off", **kwargs) -> None:
         chosen = dict(collision_order=collision_order, paddle_limits=paddle_limits, wall_bounce=wall_bounce,
                       serve_paddle=serve_paddle, first_observation=first_observation, rally_cap=rally_cap)
         for name, v in chosen.items():

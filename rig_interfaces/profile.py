@@ -42,10 +42,10 @@ _SWITCHES = (
     Switch("serve_paddle", ("stay", "centre"), "stay", "centre", "engine",
            "main/pong_trials/readState.py:404-412 (begin_rally), pongGymEnv.py:189-190",
            "every serve puts the paddle back at the centre, at rest"),
-    Switch("first_observation", ("serve", "stale"), "serve", "stale", "engine",
+    Switch("first_observation", ("current", "stale"), "current", "stale", "engine",
            "main/pong_trials/pongGymEnv.py:189-194 (reset returns self.state1 unchanged)",
            "the first frame of a rally shows the last state of the rally before (the miss), not the serve"),
-    Switch("rally_cap", ("none", "101"), "none", "101", "engine",
+    Switch("rally_cap", ("off", "101"), "off", "101", "engine",
            "main/pong_trials/trial_clmethod.py:161-162, trial_dpefe.py:163-164, trial_si.py (reward > 100)",
            "a rally ends after its 101st hit (no miss, no miss feedback), and the next serve follows"),
     # ------------------------------------------------------------------ encoder (stim_encoder/authors_bins.py)
