@@ -46,7 +46,7 @@ _SWITCHES = (
            "main/pong_trials/pongGymEnv.py:189-194 (reset returns self.state1 unchanged)",
            "the first frame of a rally shows the last state of the rally before (the miss), not the serve"),
     Switch("rally_cap", ("off", "101"), "off", "101", "engine",
-           "main/pong_trials/trial_clmethod.py:161-162, trial_dpefe.py:163-164, trial_si.py (reward > 100)",
+           "main/pong_trials/trial_clmethod.py:161-162, trial_dpefe.py:163-164, trial_si.py:163-164",
            "a rally ends after its 101st hit (no miss, no miss feedback), and the next serve follows"),
     # ------------------------------------------------------------------ encoder (stim_encoder/authors_bins.py)
     Switch("bins", ("rig", "authors"), "rig", "authors", "encoder",
@@ -78,7 +78,7 @@ _SWITCHES = (
            "only the last modality's (paddle-y) expected free energy is kept; with the authors' model, where "
            "the action is attached to ball-x, it is the same for every action"),
     Switch("c_sign", ("rig", "flipped"), "rig", "flipped", "aif",
-           "main/pong_trials/trial_dpefe.py:156-161; trial_si.py (update_c with r = -1 on a hit, +1 on a miss)",
+           "main/pong_trials/trial_dpefe.py:156-161; trial_si.py:157-161 (update_c with r = -1 on a hit, +1 on a miss)",
            "the preference C is learned with the reward's sign reversed"),
     Switch("dp_plan", ("rig", "episode"), "rig", "episode", "dp",
            "main/agents/agent_dpefe_z_learning.py:92-124 (plan_using_dynprog only when tau == 0)",
