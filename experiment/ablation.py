@@ -29,6 +29,9 @@ AGENT_PARTS = {"cfl": ("cfl", "agents"), "dp": ("dp", "aif", "agents"), "aif": (
 DP_ONLY = {"dp_plan", "dp_risk", "dp_horizon"}
 AIF_ONLY = {"efe_modalities"}
 CULTURE = ("HCC", 1.073)  # Kagan et al. 2022, HCC, minutes 5-20, average rally length (experiment/data)
+# groups played with only the belief flipped (the switch that carries the CFL results), to keep the preset within
+# 30 minutes on 2 cores: every authors'-side CFL session infers a pymdp belief at every step
+BELIEF_ONLY = {"CFL-1"}
 
 
 @dataclass(frozen=True)
@@ -59,9 +62,12 @@ def session_switches(agent: str) -> List[str]:
     return names
 
 
-def variants(agent: str) -> List[Tuple[str, Dict[str, str]]]:
+def variants(agent: str, group: str = "") -> List[Tuple[str, Dict[str, str]]]:
+    """(label, switches) of every variant a group is played in."""
     names = session_switches(agent)
     authors = {n: profile.SWITCHES[n].authors for n in names}
+    if group in BELIEF_ONLY:
+        names = [n for n in names if n == "belief"]
     out = [("authors", authors), ("corrected", {})]
     out += [(f"authors -{n}", {k: v for k, v in authors.items() if k != n}) for n in names]
     out += [(f"corrected +{n}", {n: authors[n]}) for n in names]
@@ -81,7 +87,7 @@ def ablation_groups() -> Tuple[Group, ...]:
     out = []
     for name in base_groups():
         g = parse_group(name)
-        for label, sw in variants(g.agent):
+        for label, sw in variants(g.agent, name):
             out.append(Group(f"{name} @{label}", g.agent, dict(g.params), profile.normalise(sw)))
     return tuple(out)
 
@@ -114,9 +120,13 @@ def _verdict(claim: Claim, sweep: dict, label: str, timing: Dict[str, str]) -> d
 
 
 def claim_rows(sweep: dict, claim: Claim) -> List[dict]:
-    agent = parse_group(claim.a).agent
+    """One row per variant played for every group of the claim."""
+    labels = [label for label, _ in variants(parse_group(claim.a).agent, claim.a)]
+    if claim.b:
+        theirs = {label for label, _ in variants(parse_group(claim.b).agent, claim.b)}
+        labels = [label for label in labels if label in theirs]
     rows = []
-    for label, _ in variants(agent):
+    for label in labels:
         timing = AUTHORS_TIMING if label.startswith("authors") else {}
         rows.append(_verdict(claim, sweep, label, timing))
     for n in TIMING:  # analysis-only flips, on the same sessions

@@ -23,7 +23,7 @@ PRESETS: Dict[str, dict] = {
     "quick": {"groups": PAPER_GROUPS, "seeds": 10, "episodes": 70},
     # each claim's groups under the authors' profile, the corrected agents and every switch flipped alone from
     # each side (experiment/ablation.py builds the groups; ~25 min on 2 cores)
-    "ablation": {"groups": None, "seeds": 8, "episodes": 70},
+    "ablation": {"groups": None, "seeds": 6, "episodes": 70},
 }
 # The path a session took. It enters the cache key and the report; which code runs the session is the
 # runner's business (experiment.executors.run_sweep), not the spec's.
