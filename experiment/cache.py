@@ -33,7 +33,9 @@ DIAG_KEYS = ("gamma", "te_b", "te_c", "te_cl", "p_up", "p_down", "p_stay", "plan
 # skipped: the list names the layout's files, and not every checkout has all of them.
 SIM_SOURCES = ("pong_game_node/game.py", "stim_encoder/encoding.py", "agent_node/decoding.py",
                "agent_node/player.py", "agent_node/agents", "rig_interfaces/config.py", "rig_interfaces/seeding.py",
-               "rig/loop.py")
+               "rig/loop.py",
+               # the authors' profile (docs/fidelity.md): its engine, bins and switch registry decide outcomes too
+               "pong_game_node/authors_engine.py", "stim_encoder/authors_bins.py", "rig_interfaces/profile.py")
 # ... and, for a session through the ROS 2 graph, the nodes, the wire and the orchestration too
 GRAPH_SOURCES = ("rig_interfaces/contract.py", "rig_interfaces/dds.py", "rig_interfaces/runtime.py",
                  "rig_interfaces/fastdds_loopback.xml", "pong_game_node/node.py", "pong_game_node/clockwork.py",
