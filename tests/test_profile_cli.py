@@ -41,3 +41,16 @@ def test_experiment_with_a_switch_keeps_it_in_config_json(tmp_path):
     assert r.returncode == 0, r.stderr
     config = json.loads((tmp_path / "x" / "config.json").read_text())
     assert config["switches"] == {"gamma_update": "clip"}
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_a_graph_session_under_the_profile_equals_the_in_process_one(tmp_path):
+    """The switches travel as switch.<name> ROS parameters: every node rebuilds the same configuration."""
+    args = ["--agent", "cfl", "--memory", "2", "--episodes", "3", "--profile", "authors", "--switch",
+            "belief=observation", "--no-progress"]
+    g = rig("run", *args, "--out", str(tmp_path / "g"))
+    assert g.returncode == 0, g.stderr
+    p = rig("run", "--in-process", *args, "--out", str(tmp_path / "p"))
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "g" / "episodes.csv").read_text() == (tmp_path / "p" / "episodes.csv").read_text()
