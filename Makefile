@@ -9,7 +9,7 @@ UNSHARE := $(if $(filter 0,$(shell id -u)),unshare -n,unshare -rn)
 NETNS  := $(UNSHARE) sh -c 'ip link set lo up && exec "$$0" "$$@"'
 ARGS   ?=
 
-.PHONY: setup run test test-fast bench clean
+.PHONY: setup setup-cl cl-if-possible run test test-fast bench clean
 setup: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml
@@ -18,11 +18,29 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
+# The CL bridge (cl-sdk: Python >= 3.12, CC BY-NC 4.0, installed by you, never bundled) in its own venv;
+# `rig run --agent cl` finds it there (rig/cl_python.py). tools/find-python312 prints such an interpreter.
+CL_VENV ?= .venv-cl
+PY312   := $(shell tools/find-python312)
+setup-cl: $(CL_VENV)/.installed
+
+$(CL_VENV)/.installed: pyproject.toml
+	@test -n "$(PY312)" || { echo "setup-cl: no Python >= 3.12 on this machine (cl-sdk needs one)"; exit 1; }
+	$(PY312) -m venv $(CL_VENV)
+	$(CL_VENV)/bin/python -m pip install -q --upgrade pip
+	$(CL_VENV)/bin/python -m pip install -q -e '.[cl]' pytest
+	touch $@
+
+# the bridge tests run where a Python >= 3.12 exists; elsewhere they skip, saying why
+cl-if-possible:
+	@if [ -n "$(PY312)" ]; then $(MAKE) --no-print-directory setup-cl; \
+	else echo "no Python >= 3.12 here: the CL bridge tests will be skipped"; fi
+
 run: setup
 	$(NETNS) $(PY) -m rig.cli run $(ARGS)
 
 # lint-imports checks the declared layers (pyproject.toml [tool.importlinter]) before any test runs
-test: setup
+test: setup cl-if-possible
 	$(VENV)/bin/lint-imports --no-cache
 	$(NETNS) $(PY) -m pytest -q
 
@@ -35,4 +53,4 @@ bench: setup
 	$(NETNS) $(PY) bench/bench_graph.py
 
 clean:
-	rm -rf $(VENV) runs *.egg-info
+	rm -rf $(VENV) $(CL_VENV) runs *.egg-info

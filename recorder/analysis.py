@@ -7,10 +7,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
-from pong_game_node.game import Episode
+from pong_game_node.game import DEFAULT_TICK_S, Episode
 from recorder.episodes import episodes_from_events, event_record, in_tick_order, stamp_ns
 from recorder.mcap_io import FileCheck, LogReader
 from recorder.metrics import session_metrics
+from recorder.neural import NeuralLog
 from rig_interfaces import contract as c
 
 
@@ -30,6 +31,7 @@ class SessionLog:
     undecodable: Dict[str, int] = field(default_factory=dict)
     unknown_schema: Dict[str, int] = field(default_factory=dict)
     check: Optional[FileCheck] = None
+    neural: Optional[NeuralLog] = None  # a bridged session's spike counts and delivered pulses, else None
 
     def metrics(self, timing: str = "simulated", aggregation: str = "per-rally") -> dict:
         return session_metrics(self.episodes, timing, aggregation)
@@ -45,6 +47,7 @@ def read_session_log(path: str) -> SessionLog:
     counts: Dict[str, int] = {t: 0 for t in c.TOPIC_TYPES}
     events, end_stats = [], None
     diagnostics = []  # (stamp ns of the frame answered, values)
+    neural = NeuralLog(window_s=DEFAULT_TICK_S)
     for rec in log.messages():
         if rec.topic == c.EVENT_TOPIC:
             event = _rig_event(rec.message)
@@ -56,6 +59,12 @@ def read_session_log(path: str) -> SessionLog:
                 end_stats = event[1]
         elif rec.topic == c.DIAGNOSTICS_TOPIC:
             diagnostics.append((stamp_ns(rec.message), dict(zip(rec.message.name, rec.message.position))))
+        elif rec.topic in (c.BRIDGE_SPIKES_TOPIC, c.BRIDGE_STIM_TOPIC):
+            try:
+                _add_neural(neural, rec.topic, rec.message)
+            except c.MalformedMessage:
+                log.count_undecodable(rec.topic)
+                continue
         counts[rec.topic] += 1
     complete = log.check.kind == "complete"
     config: Dict[str, object] = {}
@@ -65,9 +74,20 @@ def read_session_log(path: str) -> SessionLog:
                 if meta.name == "session":
                     config = {k: _json_or_str(v) for k, v in meta.metadata.items()}
     episodes = episodes_from_events(in_tick_order(events))
+    neural.window_s = float(config.get("tick_s", DEFAULT_TICK_S))
     return SessionLog(path, complete, episodes, counts, end_stats, config,
                       diagnostics_at_episode_ends(diagnostics, episodes), log.undecodable, log.unknown_schema,
-                      log.check)
+                      log.check, neural if neural.windows or neural.pulses_delivered else None)
+
+
+def _add_neural(neural: NeuralLog, topic: str, msg) -> None:
+    if topic == c.BRIDGE_SPIKES_TOPIC:
+        neural.counts.append(c.spikes_from_msg(msg))
+        neural.stamps_ns.append(stamp_ns(msg))
+    else:
+        _, pulses = c.stim_from_msg(msg)
+        neural.pulses_delivered += len(pulses)
+        neural.charge_nc += sum(abs(p.current_ua) * p.phase_us for p in pulses) / 1000.0  # uA x us = pC
 
 
 def _rig_event(msg):

@@ -44,7 +44,7 @@ def _version_text() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from agent_node.agents import AGENTS
-    from rig_interfaces.config import DEFAULT_EXTERNAL_NODE, EXTERNAL_AGENT
+    from rig_interfaces.config import CL_AGENT, DEFAULT_EXTERNAL_NODE, EXTERNAL_AGENT
     from rig_interfaces.contract import CONDITIONS, Condition
     from stim_encoder.encoding import RIG_MAXIMA
 
@@ -64,9 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="simulated minutes to play instead (the rig's protocol, e.g. 20)")
     run.add_argument("--seed", type=non_negative_int, default=0, help="session seed; every random stream derives "
                                                                       "from it (default 0)")
-    run.add_argument("--agent", default="random", choices=sorted(AGENTS) + [EXTERNAL_AGENT],
-                     help="who plays (default random); external: a node you start yourself, e.g. a hardware or "
-                          "neuron bridge (docs/bridge.md): `rig run` prints the environment it needs")
+    run.add_argument("--agent", default="random", choices=sorted(AGENTS) + [CL_AGENT, EXTERNAL_AGENT],
+                     help="who plays (default random); cl: the bridge to Cortical Labs' CL API, on cl-sdk's "
+                          "simulator or a CL1 (docs/cl_bridge.md; needs `make setup-cl`), its settings given "
+                          "with --agent-param (e.g. source=culture); external: a node you start yourself, e.g. "
+                          "a hardware or neuron bridge (docs/bridge.md): `rig run` prints the environment it needs")
     run.add_argument("--external-node", default=DEFAULT_EXTERNAL_NODE, metavar="NAME",
                      help=f"--agent external: the ROS node name the outside agent uses (default "
                           f"{DEFAULT_EXTERNAL_NODE}); any other publisher is foreign")
@@ -145,9 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args) -> int:
-    from agent_node.agents import typed_agent_param
     from rig.session import exit_code, run_graph_session, run_inprocess_session, summary_text
-    from rig_interfaces.config import SessionConfig
+    from rig_interfaces.config import CL_AGENT, SessionConfig, typed_player_param
     from stim_encoder.encoding import SafetyEnvelope
 
     def fail(text: str):
@@ -158,7 +159,7 @@ def cmd_run(args) -> int:
     try:
         if args.agent == EXTERNAL_AGENT and args.agent_param:
             fail("--agent-param is for the rig's own agents; an external agent is configured outside the rig")
-        params = {key: typed_agent_param(args.agent, key, value) for key, value in args.agent_param}
+        params = {key: typed_player_param(args.agent, key, value) for key, value in args.agent_param}
         for flag, key, agent in (("--horizon", "horizon", "dp"), ("--memory", "memory", "cfl")):
             if getattr(args, key) is not None:
                 if args.agent != agent:
@@ -168,12 +169,21 @@ def cmd_run(args) -> int:
         external = args.agent == EXTERNAL_AGENT
         if external and args.in_process:
             fail("--agent external plays outside the rig: it needs the graph; drop --in-process")
+        if args.agent == CL_AGENT and args.in_process:
+            fail("--agent cl plays through the graph, in its own Python >= 3.12 process; drop --in-process")
         cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
                             episodes=args.episodes if args.episodes or args.minutes else 70,
                             minutes=args.minutes, envelope=envelope,
                             external_node=args.external_node if external else "")
     except ValueError as exc:
         fail(str(exc))
+    if args.agent == CL_AGENT:  # before any node starts: is there a Python with cl-sdk?
+        from rig.cl_python import ClUnavailable, cl_python
+
+        try:
+            cl_python()
+        except ClUnavailable as exc:
+            fail(str(exc))
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"
     try:  # refuse an unwritable folder before any node starts
         out.mkdir(parents=True, exist_ok=True)
@@ -193,7 +203,7 @@ def cmd_run(args) -> int:
                                        progress=False if args.no_progress else None, domain_id=args.domain_id,
                                        lockstep_timeout_s=args.lockstep_timeout, strict=args.strict,
                                        startup_timeout_s=args.startup_timeout or (
-                                           120.0 if args.agent == EXTERNAL_AGENT else 30.0))
+                                           120.0 if args.agent == EXTERNAL_AGENT else 60.0 if args.agent == CL_AGENT else 30.0))
     except DomainBusy as exc:
         fail(str(exc))
     except OSError as exc:  # e.g. the disk filled up: every node has been stopped by then
@@ -340,7 +350,8 @@ def cmd_info(args) -> int:
     print("\ntopics:")
     for topic, (type_name, _) in c.TOPIC_TYPES.items():
         print(f"  {topic:<20}{type_name}")
-    print(f"\nagents: {', '.join(sorted(AGENTS))}\nconditions: {', '.join(c.CONDITIONS)}")
+    print(f"\nagents: {', '.join(sorted(AGENTS))}, cl (the CL-API bridge), external"
+          f"\nconditions: {', '.join(c.CONDITIONS)}")
     print(f"DDS: rmw_fastrtps_cpp, loopback profile {PROFILE}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, "
           f"a free ROS_DOMAIN_ID per run")
     return 0

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from rig_interfaces import contract as c
-from rig_interfaces.config import EXTERNAL_AGENT, SessionConfig, to_parameters
+from rig_interfaces.config import CL_AGENT, EXTERNAL_AGENT, SessionConfig, to_parameters
 from rig_interfaces.dds import PROFILE, lease_domain, loopback_env, remove_dead_segments, shared_memory_segments
 from rig_interfaces.status import PARENT_ENV, Status, StatusError, parse_status
 from rig.progress import ProgressBar
@@ -33,6 +33,7 @@ from rig.progress import ProgressBar
 NODES = (c.NodeRole.RECORDER, c.NodeRole.ENCODER, c.NodeRole.AGENT, c.NodeRole.GAME)  # start order
 MODULES = {c.NodeRole.RECORDER: "recorder.node", c.NodeRole.ENCODER: "stim_encoder.node",
            c.NodeRole.AGENT: "agent_node.node", c.NodeRole.GAME: "pong_game_node.node"}
+CL_BRIDGE_MODULE = "cl_bridge.node"  # fills the agent role with --agent cl, in its own interpreter (rig.cl_python)
 
 
 @dataclass
@@ -54,7 +55,24 @@ class GraphResult:
         no node of the session sends (the encoder refusing its own frames under a lowered envelope is not)."""
         own = {(c.NodeRole.ENCODER.value, "refused_frames")}
         return bool(self.foreign) or any(n for node, reasons in self.bad_input.items()
-                                         for reason, n in reasons.items() if (node, reason) not in own)
+                                         for reason, n in reasons.items()
+                                         if (node, reason) not in own and not _own_pulse_refusal(node, reason))
+
+
+def _own_pulse_refusal(node: str, reason: str) -> bool:
+    """The CL bridge refusing a pulse of the rig's own frames over the CL limits (a gain set too high):
+    reported, but no one attacked the session."""
+    return node == c.NodeRole.AGENT.value and reason.startswith("refused_pulses:")
+
+
+def node_command(role: c.NodeRole, cfg: SessionConfig, params: dict) -> List[str]:
+    """The command that starts a role's node; with --agent cl the agent role is the CL bridge, run by the
+    interpreter that has cl-sdk (which may not be this one)."""
+    if role == c.NodeRole.AGENT and cfg.agent == CL_AGENT:
+        from rig.cl_python import cl_python
+
+        return [cl_python(), "-m", CL_BRIDGE_MODULE] + ros_args(params)
+    return [sys.executable, "-m", MODULES[role]] + ros_args(params)
 
 
 def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeout_s: float) -> Dict[str, dict]:
@@ -63,7 +81,7 @@ def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeo
     extra = {
         c.NodeRole.RECORDER: {"path": str(out_dir / "session.mcap"), "record_config": True},
         c.NodeRole.ENCODER: {},
-        c.NodeRole.AGENT: {},
+        c.NodeRole.AGENT: {"mode": mode} if cfg.agent == CL_AGENT else {},
         c.NodeRole.GAME: {"mode": mode, "lockstep_timeout_s": float(lockstep_timeout_s),
                           "episodes_csv": str(out_dir / "game_episodes.csv")},
     }
@@ -215,7 +233,7 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
         reason, complete = "", False
         try:
             for role in roles_to_start(cfg):
-                cmd = [sys.executable, "-m", MODULES[role]] + ros_args(params[role])
+                cmd = node_command(role, cfg, params[role])
                 children[role.value] = _Child(role, cmd, env, out_dir / "logs" / f"{role.value}.log", on_status,
                                               keep_fds=(lease.fileno(),))
             if cfg.agent == EXTERNAL_AGENT:

@@ -9,8 +9,9 @@ cannot exist in one place and not the other. In the graph the configuration trav
 
     parameter                     type    meaning (default)
     seed                          int     every random stream derives from it (0)
-    agent                         str     random | aif | dp | cfl (random)
-    agent.<name>                  typed   the agent's own parameters (agent_node.agents.agent_parameters)
+    agent                         str     random | aif | dp | cfl, cl (the CL-API bridge) or external (random)
+    agent.<name>                  typed   the agent's own parameters (agent_node.agents.agent_parameters);
+                                          for cl the bridge's (cl_bridge.settings.BridgeSettings)
     condition                     str     stimulus | silent | no-feedback | rest (stimulus)
     episodes                      int     rallies to play; 0 = no rally limit (70)
     minutes                       double  simulated minutes to play; 0 = no time limit (0)
@@ -30,9 +31,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Dict, Mapping, Optional
 
-from agent_node.agents import Agent, agent_parameters, make_agent, typed_agent_param
+from agent_node.agents import Agent, agent_parameters, make_agent, typed_agent_param, typed_value
+from cl_bridge.settings import BridgeSettings
 from pong_game_node.game import DEFAULT_TICK_S, PongGame, SessionLength
-from rig_interfaces.contract import NodeRole
+from rig_interfaces.contract import CL_BRIDGE_NODE, NodeRole
 from rig_interfaces.seeding import session_streams
 from stim_encoder.encoding import Condition, SafetyEnvelope, StimEncoder, StimulusCode, check_condition
 
@@ -41,6 +43,9 @@ AGENT_PREFIX = "agent."
 # docs/bridge.md) plays, under the declared ROS node name `external_node` (default below)
 EXTERNAL_AGENT = "external"
 DEFAULT_EXTERNAL_NODE = "bridge"
+# `agent = cl`: the rig's own bridge to Cortical Labs' CL API (cl_bridge/, docs/cl_bridge.md) plays; its
+# settings travel as the agent parameters, typed by BridgeSettings' defaults
+CL_AGENT = "cl"
 _NODE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 ENVELOPE_PREFIX = "envelope."
 STIMULATION_PREFIX = "stimulation."
@@ -80,15 +85,20 @@ class SessionConfig:
             return
         if self.external_node:
             raise ValueError(f"external_node is for agent {EXTERNAL_AGENT!r}")
-        defaults = agent_parameters(self.agent)  # also refuses an unknown agent
-        typed = {k: typed_agent_param(self.agent, k, v) for k, v in dict(self.agent_params).items()}
+        defaults = player_parameters(self.agent)  # also refuses an unknown agent
+        typed = {k: typed_player_param(self.agent, k, v) for k, v in dict(self.agent_params).items()}
         object.__setattr__(self, "agent_params", {k: typed[k] for k in sorted(typed) if typed[k] != defaults[k]})
-        make_agent(self.agent, **self.agent_params)  # refuses values the agent does not accept, with its message
+        if self.agent == CL_AGENT:
+            BridgeSettings(**self.agent_params)  # refuses values the bridge does not accept, with its message
+        else:
+            make_agent(self.agent, **self.agent_params)  # the same for the rig's agents
 
     @property
     def agent_node_name(self) -> str:
-        """The ROS node that plays: the rig's agent node, or the declared external one."""
-        return self.external_node if self.agent == EXTERNAL_AGENT else NodeRole.AGENT.value
+        """The ROS node that plays: the rig's agent node, the CL bridge, or the declared external one."""
+        if self.agent == EXTERNAL_AGENT:
+            return self.external_node
+        return CL_BRIDGE_NODE if self.agent == CL_AGENT else NodeRole.AGENT.value
 
     @property
     def length(self) -> SessionLength:
@@ -110,6 +120,30 @@ class SessionConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
 
 
+# ------------------------------------------------------------------------------------------ players
+def player_parameters(agent: str) -> Dict[str, object]:
+    """The parameters of whoever plays, with their defaults: a rig agent's, or the CL bridge's settings."""
+    if agent == CL_AGENT:
+        return {f.name: f.default for f in dataclasses.fields(BridgeSettings)}
+    return agent_parameters(agent)
+
+
+def typed_player_param(agent: str, key: str, value):
+    """`value` typed by the default of the player's parameter `key`; a one-line error for an unknown key."""
+    if agent != CL_AGENT:
+        return typed_agent_param(agent, key, value)
+    defaults = player_parameters(agent)
+    if key not in defaults:
+        raise ValueError(f"the cl bridge has no parameter {key!r}; its parameters: {', '.join(sorted(defaults))}")
+    return typed_value(key, defaults[key], value)
+
+
+def bridge_settings(cfg: "SessionConfig") -> BridgeSettings:
+    if cfg.agent != CL_AGENT:
+        raise ValueError(f"bridge settings are for agent {CL_AGENT!r}, not {cfg.agent!r}")
+    return BridgeSettings(**cfg.agent_params)
+
+
 # ------------------------------------------------------------------------------------------ ROS parameters
 def parameter_defaults(agent: str = "random") -> Dict[str, object]:
     """Every parameter a node declares, with the default that gives it its type."""
@@ -128,7 +162,7 @@ def to_parameters(cfg: SessionConfig, all_agent_params: bool = False) -> Dict[st
     params.update({STIMULATION_PREFIX + k: float(v) for k, v in dataclasses.asdict(cfg.stimulation).items()})
     agent = cfg.agent_params
     if all_agent_params and cfg.agent != EXTERNAL_AGENT:
-        agent = dict(agent_parameters(cfg.agent), **cfg.agent_params)
+        agent = dict(player_parameters(cfg.agent), **cfg.agent_params)
     params.update({AGENT_PREFIX + k: v for k, v in agent.items()})
     return params
 
@@ -164,6 +198,9 @@ def build_agent(cfg: SessionConfig, agent: Optional[Agent] = None) -> Agent:
     """The configured agent (or `agent`, e.g. an instrumented wrapper), reset with the session's agent stream."""
     if cfg.agent == EXTERNAL_AGENT and agent is None:
         raise ValueError("the external agent plays outside the rig: it needs the graph (drop --in-process)")
+    if cfg.agent == CL_AGENT and agent is None:
+        raise ValueError("the cl bridge plays through the graph, in its own Python >= 3.12 process "
+                         "(drop --in-process)")
     agent = agent if agent is not None else make_agent(cfg.agent, **cfg.agent_params)
     agent.reset(session_streams(cfg.seed).agent)
     return agent

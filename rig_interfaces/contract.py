@@ -14,6 +14,12 @@ k * tick_ns exactly, so a stamp identifies its tick without any float rounding.
 | /paddle/cmd        | geometry_msgs/TwistStamped  | stamp = stamp of the frame answered, twist.linear.y in [-1, 1]   |
 | /agent/diagnostics | sensor_msgs/JointState      | stamp = stamp of the frame answered, name = keys, position = val |
 | /clock             | rosgraph_msgs/Clock         | simulated time of the latest tick                                |
+| /bridge/spikes     | sensor_msgs/JointState      | a neuron bridge: stamp = the frame's, name = CL channels,         |
+|                    |                             | position = spikes counted in that frame's window                 |
+| /bridge/stim       | sensor_msgs/JointState      | a neuron bridge: stamp = the frame's, frame_id = its kind, one    |
+|                    |                             | entry per delivered pulse: name = channel, position = current    |
+|                    |                             | (uA, first phase), velocity = onset in the window (us),          |
+|                    |                             | effort = phase width (us)                                        |
 
 The vocabulary of the domain is defined by the pure core that produces it (frame kinds, electrodes and
 conditions by the encoder, actions, phases and game events by the engine) and re-exported here, so that the
@@ -44,6 +50,8 @@ FRAME_TOPIC = "/stim/frame"
 CMD_TOPIC = "/paddle/cmd"
 DIAGNOSTICS_TOPIC = "/agent/diagnostics"
 CLOCK_TOPIC = "/clock"
+BRIDGE_SPIKES_TOPIC = "/bridge/spikes"  # published only by a neuron bridge (cl_bridge); recorded like the rest
+BRIDGE_STIM_TOPIC = "/bridge/stim"
 
 # topic -> (ROS type name, python import path)
 TOPIC_TYPES: Dict[str, Tuple[str, str]] = {
@@ -53,6 +61,8 @@ TOPIC_TYPES: Dict[str, Tuple[str, str]] = {
     CMD_TOPIC: ("geometry_msgs/msg/TwistStamped", "geometry_msgs.msg:TwistStamped"),
     DIAGNOSTICS_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
     CLOCK_TOPIC: ("rosgraph_msgs/msg/Clock", "rosgraph_msgs.msg:Clock"),
+    BRIDGE_SPIKES_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
+    BRIDGE_STIM_TOPIC: ("sensor_msgs/msg/JointState", "sensor_msgs.msg:JointState"),
 }
 
 
@@ -90,6 +100,9 @@ class NodeRole(str, enum.Enum):
         return self.value
 
 
+CL_BRIDGE_NODE = "cl_bridge"  # the node that fills the agent role with `--agent cl` (cl_bridge/node.py)
+
+
 @dataclass(frozen=True)
 class Endpoints:
     subscribes: FrozenSet[str]
@@ -109,6 +122,7 @@ ROLE_ENDPOINTS: Dict[NodeRole, Endpoints] = {
 PUBLISHER_OF: Dict[str, NodeRole] = {
     STATE_TOPIC: NodeRole.GAME, EVENT_TOPIC: NodeRole.GAME, CLOCK_TOPIC: NodeRole.GAME,
     FRAME_TOPIC: NodeRole.ENCODER, CMD_TOPIC: NodeRole.AGENT, DIAGNOSTICS_TOPIC: NodeRole.AGENT,
+    BRIDGE_SPIKES_TOPIC: NodeRole.AGENT, BRIDGE_STIM_TOPIC: NodeRole.AGENT,  # the bridge fills the agent role
 }
 
 
@@ -215,6 +229,14 @@ def _set_stamp(header, clock: SimClock, tick: int) -> None:
     header.stamp.sec, header.stamp.nanosec = clock.stamp(tick)
 
 
+def stamp_msg(clock: SimClock, tick: int):
+    """builtin_interfaces/Time of a tick."""
+    from builtin_interfaces.msg import Time
+
+    sec, nanosec = clock.stamp(tick)
+    return Time(sec=sec, nanosec=nanosec)
+
+
 # ------------------------------------------------------------------------------------------ state
 # /pong/state's names are GameState's fields in declaration order, then the command latency; each value is
 # converted back with its field's type, so the list and the packing cannot drift apart.
@@ -317,6 +339,19 @@ def cmd_to_msg(action: Action, stamp):
     return msg
 
 
+def motor_to_msg(signal: float, stamp):
+    """A continuous motor signal in [-1, 1] (e.g. a bridge's normalised up-minus-down activity)."""
+    from geometry_msgs.msg import TwistStamped
+
+    if not (math.isfinite(signal) and -1.0 <= signal <= 1.0):
+        raise ValueError(f"motor signal {signal!r} outside [-1, 1]")
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = "motor"
+    msg.twist.linear.y = float(signal)
+    return msg
+
+
 def action_from_cmd(msg) -> Action:
     y = msg.twist.linear.y
     if not math.isfinite(y) or abs(y) > 1.0:
@@ -345,3 +380,73 @@ def clock_to_msg(clock: SimClock, tick: int):
     msg = Clock()
     msg.clock.sec, msg.clock.nanosec = clock.stamp(tick)
     return msg
+
+
+# ------------------------------------------------------------------------------------------ neuron bridge
+CL_CHANNEL_COUNT = 64  # Cortical Labs' MEA: 8 x 8 electrodes, channel = column * 8 + row (docs/cl_bridge.md)
+CL_CHANNELS: Tuple[str, ...] = tuple(f"ch{i}" for i in range(CL_CHANNEL_COUNT))
+
+
+@dataclass(frozen=True)
+class DeliveredPulse:
+    """One biphasic pulse as delivered: channel, onset inside the frame's window, width and current of the
+    first (cathodic) phase; the second phase is its mirror."""
+
+    channel: int
+    at_us: float
+    phase_us: float
+    current_ua: float
+
+
+def spikes_to_msg(counts, stamp):
+    from sensor_msgs.msg import JointState
+
+    if len(counts) != CL_CHANNEL_COUNT:
+        raise ValueError(f"spike counts need {CL_CHANNEL_COUNT} channels, got {len(counts)}")
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(CL_CHANNELS)
+    msg.position = [float(n) for n in counts]
+    return msg
+
+
+def spikes_from_msg(msg) -> Tuple[int, ...]:
+    """The per-channel spike counts of one window; a message that is not 64 whole counts >= 0 is malformed."""
+    if tuple(msg.name) != CL_CHANNELS or len(msg.position) != CL_CHANNEL_COUNT:
+        raise MalformedMessage(f"spike counts need the {CL_CHANNEL_COUNT} channels ch0..ch63")
+    counts = []
+    for v in msg.position:
+        if not math.isfinite(v) or v < 0 or v != int(v):
+            raise MalformedMessage(f"spike count {v!r} is not a whole number >= 0")
+        counts.append(int(v))
+    return tuple(counts)
+
+
+def stim_to_msg(pulses: Iterable[DeliveredPulse], kind: FrameKind, stamp):
+    from sensor_msgs.msg import JointState
+
+    pulses = list(pulses)
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.header.frame_id = FrameKind(kind).value
+    msg.name = [CL_CHANNELS[p.channel] for p in pulses]
+    msg.position = [float(p.current_ua) for p in pulses]
+    msg.velocity = [float(p.at_us) for p in pulses]
+    msg.effort = [float(p.phase_us) for p in pulses]
+    return msg
+
+
+def stim_from_msg(msg) -> Tuple[FrameKind, List[DeliveredPulse]]:
+    n = len(msg.name)
+    if not (len(msg.position) == len(msg.velocity) == len(msg.effort) == n):
+        raise MalformedMessage("delivered stimulation needs a current, onset and width per pulse")
+    try:
+        kind = FrameKind(msg.header.frame_id)
+        channels = [CL_CHANNELS.index(name) for name in msg.name]
+    except ValueError:
+        raise MalformedMessage(f"bad delivered stimulation ({msg.header.frame_id!r}, {list(msg.name)[:3]}...)") \
+            from None
+    values = list(zip(msg.position, msg.velocity, msg.effort))
+    if not all(math.isfinite(v) for triple in values for v in triple):
+        raise MalformedMessage("delivered stimulation with a value that is not finite")
+    return kind, [DeliveredPulse(ch, at, width, current) for ch, (current, at, width) in zip(channels, values)]

@@ -56,7 +56,12 @@ def typed_agent_param(name: str, key: str, value) -> ParamValue:
     if key not in defaults:
         known = ", ".join(sorted(defaults)) or "(none)"
         raise ValueError(f"agent {name!r} has no parameter {key!r}; its parameters: {known}")
-    kind = type(defaults[key])
+    return typed_value(key, defaults[key], value)
+
+
+def typed_value(key: str, default: ParamValue, value) -> ParamValue:
+    """`value` as the type of `default` (bool, int, float or str), or a one-line error."""
+    kind = type(default)
     try:
         if kind is bool:
             return as_bool(key, value)
@@ -81,4 +86,4 @@ def make_agent(name: str, **params) -> Agent:
         raise ValueError(f"bad parameters for agent {name!r}: {exc}") from None
 
 
-__all__ = ["AGENTS", "Agent", "agent_parameters", "make_agent", "typed_agent_param"]
+__all__ = ["AGENTS", "Agent", "agent_parameters", "make_agent", "typed_agent_param", "typed_value"]

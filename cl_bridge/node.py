@@ -1,0 +1,150 @@
+"""cl_bridge: /stim/frame -> Cortical Labs' CL API -> /paddle/cmd (+ /bridge/stim, /bridge/spikes).
+
+A managed (lifecycle) node, as ROS hardware drivers are:
+
+    unconfigured --configure--> inactive --activate--> active
+    configure   opens the device (cl.open(): the CL1, or cl-sdk's simulator with the configured data source)
+    activate    stimulation allowed; each frame is planned, checked and delivered, the window read, answered
+    deactivate  stops all stimulation at once (neurons.interrupt on every channel); frames are then ignored
+    shutdown    the same, then the device is closed
+
+Started by the orchestrator (`rig run --agent cl`), it configures and activates itself once its device is open
+(parameter `autostart`, default true); on SIGINT / SIGTERM it deactivates and shuts down before it exits.
+The per-frame work is the pure core cl_bridge.bridge.ClBridge; this file only wires topics and states.
+"""
+from __future__ import annotations
+
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
+
+from cl_bridge.bridge import ClBridge
+from cl_bridge.layout import load_layout
+from rig_interfaces import contract as c
+from rig_interfaces.config import bridge_settings
+from rig_interfaces.qos import rig_qos
+from rig_interfaces.runtime import counted_warning, declare_session_config, drain, spin_node, status_pipe
+from rig_interfaces.seeding import session_streams
+from rig_interfaces.status import Status
+from stim_encoder.encoding import FrameKind
+
+ANSWERED = (FrameKind.SENSORY, FrameKind.NONE)
+
+
+class ClBridgeNode(LifecycleNode):
+    def __init__(self) -> None:
+        super().__init__(c.CL_BRIDGE_NODE)
+        self.cfg = declare_session_config(self)
+        self.settings = bridge_settings(self.cfg)
+        self.layout = load_layout(self.settings.layout or None)
+        self.realtime = self.declare_parameter("mode", "lockstep").value == "realtime"
+        self.sim_clock = c.SimClock(self.cfg.tick_s)
+        self.finished = Future()  # never completes: the orchestrator stops this node
+        self.bad_input, self.refused_pulses = {}, {}
+        self.device, self.bridge, self.active = None, None, False
+        qos = rig_qos()
+        self.cmd_pub = self.create_publisher(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, qos)
+        self.spikes_pub = self.create_publisher(c.import_type(c.BRIDGE_SPIKES_TOPIC), c.BRIDGE_SPIKES_TOPIC, qos)
+        self.stim_pub = self.create_publisher(c.import_type(c.BRIDGE_STIM_TOPIC), c.BRIDGE_STIM_TOPIC, qos)
+        self.create_subscription(c.import_type(c.FRAME_TOPIC), c.FRAME_TOPIC, self.on_frame, qos)
+        if self.declare_parameter("autostart", True).value:
+            self.trigger_configure()
+            self.trigger_activate()
+        self.status = status_pipe(self, self.cfg)
+
+    # ------------------------------------------------------------------ lifecycle
+    def open_device(self):
+        """The CL device, opened (a test overrides this to hand in a spy)."""
+        from cl_bridge.device import ClDevice  # the only module that imports cl (Python >= 3.12)
+
+        seed = int(session_streams(self.cfg.seed).agent.integers(2**31 - 1))
+        device = ClDevice(seed=seed, source=self.settings.source, accelerated=not self.realtime,
+                          layout=self.layout, settings=self.settings)
+        device.open()
+        return device
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.device = self.open_device()
+        except Exception as exc:  # no device, no session: one line in the log, the transition fails
+            self.get_logger().error(f"cannot open the CL device: {type(exc).__name__}: {exc}")
+            self.exit_code = 1
+            self.finished.set_result(None)  # the process exits 1; the orchestrator reports it with this log
+            return TransitionCallbackReturn.FAILURE
+        self.bridge = ClBridge(self.settings, self.layout, self.device)
+        self.get_logger().info(f"device open: source {self.settings.source}, "
+                               f"{'realtime' if self.realtime else 'accelerated'} time")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_stimulation()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close_device()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_stimulation()
+        self._close_device()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_stimulation(self) -> None:
+        self.active = False  # first: no frame handled after this line stimulates
+        if self.device is not None:
+            self.device.interrupt_all()
+
+    def _close_device(self) -> None:
+        if self.device is not None:
+            self.device.close()
+            self.device = None
+
+    # ------------------------------------------------------------------ frames
+    def on_frame(self, msg) -> None:
+        if not self.active:
+            counted_warning(self, self.bad_input, "frames_while_inactive", "ignored a frame: not active")
+            return
+        try:
+            frame = c.frame_from_msg(msg, self.sim_clock)
+        except c.MalformedMessage as exc:
+            counted_warning(self, self.bad_input, "malformed_frames", f"ignored stimulation frame: {exc}")
+            return
+        reason = self.cfg.envelope.violation(frame)
+        if reason is not None:  # the rig's own envelope first, then every pulse against the CL limits
+            counted_warning(self, self.bad_input, "refused_frames", f"refused a stimulation frame: {reason}")
+            return
+        for window in self.bridge.on_frame(frame):  # this frame's window, and any earlier ones it closed
+            self._publish(window)
+
+    def _publish(self, window) -> None:
+        stamp = c.stamp_msg(self.sim_clock, window.tick)  # a window's stamp names its tick, as every stamp does
+        for reason, n in window.refused.items():
+            self.refused_pulses[reason] = self.refused_pulses.get(reason, 0) + n
+            self.get_logger().warning(f"refused {n} pulse(s) before the SDK: {reason}", throttle_duration_sec=5)
+        if window.delivered:
+            self.stim_pub.publish(c.stim_to_msg(window.delivered, window.kind, stamp))
+        if window.spike_counts is not None:
+            self.spikes_pub.publish(c.spikes_to_msg(window.spike_counts, stamp))
+        if window.motor is not None:
+            self.cmd_pub.publish(c.motor_to_msg(window.motor, stamp))
+
+    def close(self) -> None:
+        if self.device is not None:
+            self.trigger_shutdown()
+        # refused pulses are reported with the node's bad input; the orchestrator does not count them as
+        # contamination (a gain that maps the rig's own frames over 3 uA is a configuration, not an attack)
+        bad = dict(self.bad_input, **{f"refused_pulses:{r}": n for r, n in self.refused_pulses.items()})
+        self.status.send(Status.DONE, bad_input=bad)
+        drain((self.cmd_pub, self.spikes_pub, self.stim_pub))
+        self.get_logger().info(f"cl_bridge done; bad input {self.bad_input}; refused pulses {self.refused_pulses}")
+
+
+def main(args=None) -> int:
+    return spin_node(ClBridgeNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""`rig run --agent cl`: the CL-API bridge in its own Python >= 3.12 process plays real graph sessions on
+cl-sdk's simulator, with both data sources, and its death is reported clearly."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.usefixtures("graph_ok")
+
+
+@pytest.fixture(scope="module")
+def cl_ok():
+    from rig.cl_python import ClUnavailable, cl_python
+
+    try:
+        cl_python()
+    except ClUnavailable as exc:
+        pytest.skip(f"the CL bridge needs a Python >= 3.12 with cl-sdk: {exc}")
+
+
+def rig_run(out, *extra, timeout=600):
+    return subprocess.run([sys.executable, "-m", "rig.cli", "run", "--agent", "cl", "--no-progress",
+                           "--out", str(out), *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def metrics_of(out):
+    return json.loads((out / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize("source", ["noise", "culture"])
+def test_a_bridged_session_is_complete_and_logs_the_neural_side(tmp_path, cl_ok, source):
+    run = rig_run(tmp_path / source, "--minutes", "0.5", "--agent-param", f"source={source}")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "COMPLETE" in run.stdout and "CONTAMINATED" not in run.stdout
+    m = metrics_of(tmp_path / source)
+    counts = m["message_counts"]
+    assert m["config"]["agent"] == "cl" and m["config"]["agent_params"].get("source", "noise") == source
+    assert counts["/paddle/cmd"] > 400  # 30 s of rally ticks, minus serve pauses after misses
+    assert counts["/bridge/spikes"] >= counts["/paddle/cmd"]  # one window per answered tick at least
+    assert counts["/bridge/stim"] > 0
+    assert m["game_end_statistics"]["timeouts"] == 0
+
+
+def test_the_same_seed_gives_the_same_table_through_the_bridge(tmp_path, cl_ok):
+    tables = []
+    for name in ("a", "b"):
+        run = rig_run(tmp_path / name, "--minutes", "0.3", "--seed", "4", "--agent-param", "source=culture")
+        assert run.returncode == 0, run.stdout + run.stderr
+        tables.append((tmp_path / name / "episodes.csv").read_text())
+    assert tables[0] == tables[1] and len(tables[0].splitlines()) > 2
+
+
+def test_sigkill_of_the_bridge_is_reported_and_the_log_closed(tmp_path, cl_ok):
+    out = tmp_path / "killed"
+    rig = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--agent", "cl", "--minutes", "5",
+                            "--no-progress", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120
+    bridge = None
+    while time.monotonic() < deadline and bridge is None:
+        time.sleep(0.5)
+        ps = subprocess.run(["pgrep", "-f", "cl_bridge.node"], capture_output=True, text=True).stdout.split()
+        mine = [int(p) for p in ps if _parent_chain_has(int(p), rig.pid)]
+        log = out / "logs" / "pong_game.log"
+        if mine and log.exists() and (out / "session.mcap").exists():
+            time.sleep(3)  # let it play a little
+            bridge = mine[0]
+    assert bridge is not None, "the bridge never started"
+    os.kill(bridge, signal.SIGKILL)
+    text, _ = rig.communicate(timeout=120)
+    assert rig.returncode == 2, text
+    assert "agent died with exit code -9" in text and "INCOMPLETE" in text
+    check = subprocess.run([sys.executable, "-m", "rig.cli", "analyze", str(out / "session.mcap")], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def _parent_chain_has(pid: int, ancestor: int) -> bool:
+    while pid > 1:
+        if pid == ancestor:
+            return True
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                pid = int(f.read().rsplit(")", 1)[1].split()[1])
+        except OSError:
+            return False
+    return False
