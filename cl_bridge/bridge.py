@@ -1,0 +1,87 @@
+"""The bridge's work for one stimulation frame, without ROS: plan -> gate -> stimulate -> read -> decode.
+
+ClBridge.on_frame(frame, window_start_ts) plans the frame's pulses (pulses.PulseScheduler), lets through only
+those that pass the CL limits (safety.PulseGate), hands them to the device for the window starting at CL
+timestamp window_start_ts, then reads the window's spike counts and decodes the motor signal (motor).
+
+Which frames read their window: a sensory or none frame is answered, so it reads its window and gives a motor
+signal. An unpredictable frame (a miss pulse, in a tick with no answer) reads its window too, so the culture's
+response to feedback is recorded, but gives no motor signal. A predictable frame (the hit burst) does not read:
+the sensory frame of the same tick follows it and reads that window, after its own pulses are given (reading a
+window first would put the sensory pulses in the past on the simulator's accelerated time).
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Protocol, Sequence
+
+import numpy as np
+
+from cl_bridge.layout import ElectrodeLayout
+from cl_bridge.motor import check_spike_counts, decode_motor
+from cl_bridge.pulses import Pulse, PulseScheduler
+from cl_bridge.safety import SAMPLE_US, ClLimits, PulseGate
+from cl_bridge.settings import BridgeSettings
+from stim_encoder.encoding import Frame, FrameKind
+
+ANSWERED = (FrameKind.SENSORY, FrameKind.NONE)  # the frames the rig waits a command for
+READ_WINDOW = ANSWERED + (FrameKind.UNPREDICTABLE,)
+DEVICE_REFUSED = "refused by the device's own check"
+
+
+class Device(Protocol):
+    """What the bridge needs of a CL device (cl_bridge/device.py; a fake in the tests)."""
+
+    frames_per_window: int
+
+    def stimulate(self, pulses: Sequence[Pulse], window_start_ts: int) -> int: ...  # -> pulses delivered
+
+    def read_spike_counts(self, from_ts: int, n_frames: int) -> np.ndarray: ...  # -> int64 (64,)
+
+
+@dataclass(frozen=True)
+class BridgeStep:
+    """What one frame did. motor: the signal to send (None for feedback frames); delivered: the pulses given to
+    the device; refused: pulses refused by reason; spike_counts: the window's counts per channel (None when the
+    frame does not read its window); skipped: pulses the scheduler did not plan, by reason."""
+
+    motor: Optional[float]
+    delivered: List[Pulse]
+    refused: Dict[str, int]
+    spike_counts: Optional[np.ndarray]
+    skipped: Dict[str, int] = field(default_factory=dict)
+
+
+class ClBridge:
+    def __init__(self, settings: BridgeSettings, layout: ElectrodeLayout, device: Device,
+                 limits: Optional[ClLimits] = None) -> None:
+        limits = limits if limits is not None else ClLimits()
+        window_us = device.frames_per_window * SAMPLE_US
+        if window_us != limits.window_us:
+            raise ValueError(f"the device's window of {device.frames_per_window} frames is {window_us} us, "
+                             f"not the rig's {limits.window_us} us")
+        self.settings, self.layout, self.device, self.limits = settings, layout, device, limits
+        self.scheduler = PulseScheduler(layout, settings, window_us)
+        self.gate = PulseGate(limits, layout.stimulable_channels)
+        self.refused: Counter = Counter()  # reason -> pulses, since creation (gate and device)
+        self.delivered = 0
+
+    def on_frame(self, frame: Frame, window_start_ts: int) -> BridgeStep:
+        skipped_before = Counter(self.scheduler.skipped)
+        planned = self.scheduler.plan(frame)
+        admitted, refused = self.gate.admit(planned, window_start_ts * SAMPLE_US)
+        delivered = self.device.stimulate(admitted, window_start_ts) if admitted else 0
+        if delivered < len(admitted):
+            refused[DEVICE_REFUSED] = len(admitted) - delivered
+        self.refused.update(refused)
+        self.delivered += delivered
+        counts, motor = None, None
+        kind = FrameKind(frame.kind)
+        if kind in READ_WINDOW:
+            counts = check_spike_counts(self.device.read_spike_counts(window_start_ts,
+                                                                      self.device.frames_per_window))
+            if kind in ANSWERED:
+                motor = decode_motor(counts, self.layout)
+        skipped = dict(self.scheduler.skipped - skipped_before)
+        return BridgeStep(motor, admitted, refused, counts, skipped)

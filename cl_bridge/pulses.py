@@ -1,0 +1,216 @@
+"""Stimulation frames -> current pulses: when, where, how strong, how long (docs/cl_bridge.md, "Pulses").
+
+A frame gives, per rig electrode, a rate (Hz), an amplitude (mV) and a pulse width (us per phase) for one
+60 ms tick window. The scheduler turns it into pulses:
+
+- current = amplitude x the settings' gain (uA per mV); each pulse is biphasic, cathodic first: -I for w us,
+  then +I for w us, so it is charge-balanced by construction;
+- w = the frame's width rounded DOWN to the 20 us grid (190 us -> 180 us, 10 us -> 0 us, which the gate
+  refuses): rounding down never gives more charge than the frame asked for;
+- times are whole 40 us samples (one 25 kHz CL frame) from the window's start, rounded down, so they stay
+  inside the window.
+
+What each kind of frame becomes (stim_encoder.encoding, docs/rig.md "Sensory code", "Feedback"):
+
+- sensory: a RATE CODE. Each stimulated electrode has a phase accumulator that advances by rate x time and
+  fires a pulse each time it reaches a whole number; the phase is carried from one tick to the next, so a
+  4 Hz electrode pulses every 250 ms, not once per 60 ms frame. An electrode that was not stimulated in the
+  previous tick starts at phase 0 and so pulses at the start of the window: the onset of a new place is
+  marked at once.
+- predictable (hit): the rig's burst, `HIT_BURST_US` long at the frame's rate (100 Hz: 10 pulses) on all
+  electrodes of the frame at once. Pulses beyond the window are held and given with the next tick's frame.
+- unpredictable (one pulse of the miss feedback): one pulse on the frame's electrode.
+- none: nothing (apart from held burst pulses that fall in its window).
+
+Feedback starts as early as it can while every channel it uses keeps 5 ms (the 200 Hz rule) after its last
+pulse; a sensory pulse that would come within 5 ms of a feedback pulse on its channel is not planned (the
+burst masks the rate code) and is counted in `skipped`. Everything is deterministic: there is no randomness
+here (the miss electrode is drawn by the encoder).
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Dict, List, Optional, Tuple
+
+from cl_bridge.layout import ElectrodeLayout
+from cl_bridge.safety import MAX_BURST_HZ, MIN_LEAD_US, PHASE_GRID_US, SAMPLE_US, WINDOW_US
+from cl_bridge.settings import BridgeSettings
+from stim_encoder.encoding import ELECTRODES, Frame, FrameKind
+
+HIT_BURST_US = 100_000  # the hit feedback lasts 100 ms (docs/rig.md, "Feedback" [2nd])
+MIN_INTERVAL_US = round(1e6 / MAX_BURST_HZ)  # 5000 us between two pulses on one channel
+US_PER_S = 1_000_000
+
+SKIP_RATE = f"rate not a number in [0, {MAX_BURST_HZ:g}] Hz"
+SKIP_WIDTH = "width not a finite number >= 0"
+SKIP_MASKED = "sensory pulse within 5 ms of a feedback pulse on its channel"
+SKIP_LOST = "held burst pulse whose window was never planned"
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """One biphasic pulse on one channel: -current_uA for phase_us, then +current_uA for phase_us.
+
+    at_us: when it starts, in us from the start of its tick's window (a multiple of 40 us, one CL frame).
+    lead_us: the SDK's lead time for it (neurons.stim(..., lead_time_us=lead_us))."""
+
+    channel: int
+    at_us: int
+    phase_us: int
+    current_uA: float
+    lead_us: int = MIN_LEAD_US
+
+    def phases(self) -> Tuple[Tuple[int, float], Tuple[int, float]]:
+        """((duration_us, signed current_uA), ...) in the order StimDesign takes them."""
+        return (self.phase_us, -self.current_uA), (self.phase_us, self.current_uA)
+
+    @property
+    def charge_per_phase_pc(self) -> float:
+        return self.current_uA * self.phase_us  # uA x us = pC
+
+
+def width_on_grid(width_us: float) -> int:
+    """The frame's pulse width rounded down to the 20 us grid (0 if below 20 us: the gate refuses it)."""
+    return int(width_us // PHASE_GRID_US) * PHASE_GRID_US
+
+
+def _floor_to_sample(t_us) -> int:
+    return int(t_us // SAMPLE_US) * SAMPLE_US
+
+
+def _ceil_to_sample(t_us) -> int:
+    return -int(-t_us // SAMPLE_US) * SAMPLE_US
+
+
+class PulseScheduler:
+    """plan(frame) -> the pulses of that frame's window. Keeps, across frames, each electrode's rate-code
+    phase, the latest pulse of each channel and the burst pulses held for later windows.
+
+    Ticks must not go back; within one tick a feedback frame may precede its sensory (or none) frame, as the
+    encoder sends them. Tick k's window starts at k x window_us."""
+
+    def __init__(self, layout: ElectrodeLayout, settings: BridgeSettings, window_us: int = WINDOW_US) -> None:
+        self.layout, self.settings, self.window_us = layout, settings, window_us
+        self.skipped: Counter = Counter()  # reason -> pulses not planned, since creation
+        self._phase: Dict[str, Fraction] = {}  # electrode -> rate-code phase in [0, 1) at the end of its last tick
+        self._phase_tick: Dict[str, int] = {}  # electrode -> the last tick its rate code ran
+        self._last_pulse: Dict[int, int] = {}  # channel -> absolute time (us) of its latest planned pulse
+        self._feedback: Dict[int, List[int]] = {}  # channel -> absolute times (us) of recent feedback pulses
+        self._held: List[Tuple[int, Pulse]] = []  # (absolute time, pulse with at_us = 0) of later windows
+        self._tick: Optional[int] = None
+        self._answered: Optional[int] = None  # the last tick with a sensory or none frame
+
+    def plan(self, frame: Frame) -> List[Pulse]:
+        kind = FrameKind(frame.kind)
+        self._check_order(frame.tick, kind)
+        start = frame.tick * self.window_us
+        pulses = self._release_held(start)
+        if kind == FrameKind.SENSORY:
+            pulses += self._rate_code(frame, start)
+        elif kind == FrameKind.PREDICTABLE:
+            pulses += self._feedback_pulses(frame, start, HIT_BURST_US)
+        elif kind == FrameKind.UNPREDICTABLE:
+            pulses += self._feedback_pulses(frame, start, None)
+        return sorted(pulses, key=lambda p: (p.at_us, p.channel))
+
+    # -- frame order ---------------------------------------------------------------------------------------
+    def _check_order(self, tick: int, kind: FrameKind) -> None:
+        if isinstance(tick, bool) or not isinstance(tick, int) or tick < 0:
+            raise ValueError(f"frame tick must be an integer >= 0, got {tick!r}")
+        if self._tick is not None and tick < self._tick:
+            raise ValueError(f"frame for tick {tick} after tick {self._tick}: ticks must not go back")
+        if kind in (FrameKind.SENSORY, FrameKind.NONE):
+            if self._answered == tick:
+                raise ValueError(f"a second {kind} frame for tick {tick}")
+            self._answered = tick
+        self._tick = tick
+
+    # -- the pulses of one electrode -----------------------------------------------------------------------
+    def _shape(self, frame: Frame, i: int) -> Optional[Tuple[float, int]]:
+        """(current uA, phase width us) of electrode i, or None (counted) if its width cannot make a pulse."""
+        width = frame.pulse_width_us[i]
+        if not math.isfinite(width) or width < 0:
+            self.skipped[SKIP_WIDTH] += 1
+            return None
+        return frame.amplitude_mv[i] * self.settings.ua_per_mv, width_on_grid(width)
+
+    def _pulse(self, channel: int, t_abs: int, start: int, shape: Tuple[float, int]) -> Pulse:
+        self._last_pulse[channel] = max(self._last_pulse.get(channel, t_abs), t_abs)
+        return Pulse(channel, t_abs - start, shape[1], shape[0], self.settings.lead_us)
+
+    def _active(self, frame: Frame):
+        """(electrode index, name, rate) of each electrode with a rate > 0; bad rates are counted (and
+        bounded, so that a hostile frame cannot make the scheduler plan millions of pulses)."""
+        for i, (name, rate) in enumerate(zip(ELECTRODES, frame.rate_hz)):
+            if not 0 <= rate <= MAX_BURST_HZ:  # NaN too; above 200 Hz no train could pass the gate
+                self.skipped[SKIP_RATE] += 1
+            elif rate > 0:
+                yield i, name, rate
+
+    # -- sensory frames: the rate code ---------------------------------------------------------------------
+    def _rate_code(self, frame: Frame, start: int) -> List[Pulse]:
+        pulses = []
+        for i, name, rate in self._active(frame):
+            carried = self._phase_tick.get(name) == frame.tick - 1
+            phase = self._phase.get(name, Fraction(0)) if carried else Fraction(0)
+            r = Fraction(rate)
+            shape = self._shape(frame, i)
+            # pulse n of this window fires where phase + r t = n, for n = ceil(phase), ceil(phase) + 1, ...
+            n = math.ceil(phase)
+            while True:
+                t = (n - phase) / r * US_PER_S
+                if t >= self.window_us:
+                    break
+                if shape is not None:
+                    for ch in self.layout.channels_of(name):
+                        t_abs = start + _floor_to_sample(t)
+                        if self._masked(ch, t_abs):
+                            self.skipped[SKIP_MASKED] += 1
+                        else:
+                            pulses.append(self._pulse(ch, t_abs, start, shape))
+                n += 1
+            end = phase + r * Fraction(self.window_us, US_PER_S)
+            self._phase[name], self._phase_tick[name] = end - math.floor(end), frame.tick
+        return pulses
+
+    def _masked(self, channel: int, t_abs: int) -> bool:
+        return any(abs(t_abs - f) < MIN_INTERVAL_US for f in self._feedback.get(channel, ()))
+
+    # -- feedback frames: a burst, or one pulse ------------------------------------------------------------
+    def _feedback_pulses(self, frame: Frame, start: int, burst_us: Optional[int]) -> List[Pulse]:
+        active = [(i, name, rate) for i, name, rate in self._active(frame)]
+        channels = [ch for _, name, _ in active for ch in self.layout.channels_of(name)]
+        # all together, as early as the 200 Hz rule allows on every channel involved
+        t0 = max([start] + [self._last_pulse[ch] + MIN_INTERVAL_US for ch in channels if ch in self._last_pulse])
+        t0 = _ceil_to_sample(t0)
+        pulses = []
+        for i, name, rate in active:
+            shape = self._shape(frame, i)
+            if shape is None:
+                continue
+            count = 1 if burst_us is None else max(1, round(rate * burst_us / US_PER_S))
+            for k in range(count):
+                t_abs = t0 + _floor_to_sample(Fraction(k * US_PER_S) / Fraction(rate))
+                for ch in self.layout.channels_of(name):
+                    self._feedback.setdefault(ch, []).append(t_abs)
+                    pulse = self._pulse(ch, t_abs, start, shape)
+                    if t_abs < start + self.window_us:
+                        pulses.append(pulse)
+                    else:
+                        self._held.append((t_abs, pulse))
+        return pulses
+
+    def _release_held(self, start: int) -> List[Pulse]:
+        """Held burst pulses that fall in the window starting at `start`; those of earlier windows are lost."""
+        end = start + self.window_us
+        now = [(t, p) for t, p in self._held if start <= t < end]
+        lost = sum(1 for t, _ in self._held if t < start)
+        if lost:
+            self.skipped[SKIP_LOST] += lost
+        self._held = [(t, p) for t, p in self._held if t >= end]
+        for ch, times in self._feedback.items():
+            times[:] = [t for t in times if t > start - MIN_INTERVAL_US]
+        return [Pulse(p.channel, t - start, p.phase_us, p.current_uA, p.lead_us) for t, p in now]

@@ -1,0 +1,53 @@
+"""The CL bridge's settings: what a session passes as the agent parameters `agent.<name>` of agent 'cl'.
+
+Every field has a typed default and is checked on creation with a one-line ValueError, so a bad value stops a
+session before any device is opened.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from cl_bridge.safety import MAX_CURRENT_UA, MIN_LEAD_US, SAMPLE_US
+from stim_encoder.encoding import RIG_MAXIMA
+
+NOISE_SOURCE = "noise"  # cl-sdk's default simulator source: Poisson noise that ignores stimulation
+CULTURE_SOURCE = "culture"  # this project's responsive in-silico culture (cl_bridge/culture.py)
+SOURCES = (NOISE_SOURCE, CULTURE_SOURCE)
+
+# mV -> uA. The rig's frames carry volts (the 2022 rig stimulated in voltage); the CL SDK is current-controlled
+# and gives no electrode impedance, so the conversion is a stated, configurable choice (docs/cl_bridge.md):
+# 0.015 uA/mV puts the rig's strongest pulse, the miss feedback's 150 mV, at 2.25 uA, 75% of the 3 uA limit,
+# and the 75 mV sensory pulses at 1.125 uA.
+DEFAULT_UA_PER_MV = 0.015
+# The largest gain that keeps the rig's strongest amplitude within the current limit (0.02 uA/mV).
+MAX_UA_PER_MV = MAX_CURRENT_UA / RIG_MAXIMA.max_amplitude_mv
+
+
+@dataclass(frozen=True)
+class BridgeSettings:
+    layout: str = ""  # path of a layout file; '' = the default layout (cl_bridge/default_layout.json)
+    ua_per_mv: float = DEFAULT_UA_PER_MV  # uA of current per mV of the frame's amplitude
+    source: str = NOISE_SOURCE  # the simulator's data source: 'noise' or 'culture'
+    plasticity: bool = False  # the culture's feedback-dependent plasticity (culture source only)
+    lead_us: int = MIN_LEAD_US  # the SDK's lead time of each pulse
+    visualisation: bool = False  # the SDK's visualisation server (off unless asked)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            ok = {"str": isinstance(value, str), "bool": isinstance(value, bool),
+                  "int": isinstance(value, int) and not isinstance(value, bool),
+                  "float": isinstance(value, (int, float)) and not isinstance(value, bool)}[f.type]
+            if not ok:
+                raise ValueError(f"cl bridge setting {f.name} must be a {f.type}, got {value!r}")
+        if not (math.isfinite(self.ua_per_mv) and 0 < self.ua_per_mv
+                and RIG_MAXIMA.max_amplitude_mv * self.ua_per_mv <= MAX_CURRENT_UA):
+            raise ValueError(f"cl bridge setting ua_per_mv must be in (0, {MAX_UA_PER_MV:g}] so that the rig's "
+                             f"{RIG_MAXIMA.max_amplitude_mv:g} mV stays within {MAX_CURRENT_UA:g} uA, "
+                             f"got {self.ua_per_mv!r}")
+        if self.source not in SOURCES:
+            raise ValueError(f"cl bridge setting source must be one of {', '.join(SOURCES)}, got {self.source!r}")
+        if self.lead_us < MIN_LEAD_US or self.lead_us % SAMPLE_US:
+            raise ValueError(f"cl bridge setting lead_us must be a multiple of {SAMPLE_US} us >= {MIN_LEAD_US}, "
+                             f"got {self.lead_us!r}")
