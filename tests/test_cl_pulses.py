@@ -5,6 +5,8 @@ import math
 from fractions import Fraction
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cl_bridge.layout import ElectrodeLayout, load_layout
 from cl_bridge.pulses import (SKIP_LOST, SKIP_MASKED, SKIP_RATE, SKIP_WIDTH, Pulse, PulseScheduler,
@@ -244,3 +246,24 @@ def test_every_pulse_of_a_played_session_passes_the_gate():
     # the burst: 48 pulses with the hit frame, 32 with the next tick's frame (counted under its kind)
     assert counts[FrameKind.PREDICTABLE] == 48 * hits
     assert sched.skipped.get(SKIP_LOST, 0) == 0
+
+
+# -- any frames inside the rig's envelope: the scheduler never plans what the gate must refuse ------------------
+channel_values = st.tuples(st.one_of(st.just(0.0), st.floats(0.5, 100.0)), st.floats(1.0, 150.0),
+                           st.floats(20.0, 200.0))
+frame_channels = st.dictionaries(st.sampled_from(ELECTRODES), channel_values, max_size=8)
+tick_frames = st.tuples(st.integers(1, 3),  # ticks to the next one
+                        st.sampled_from([None, FrameKind.PREDICTABLE, FrameKind.UNPREDICTABLE]), frame_channels,
+                        st.sampled_from([None, FrameKind.SENSORY, FrameKind.NONE]), frame_channels)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(tick_frames, min_size=1, max_size=25))
+def test_frames_inside_the_envelope_give_pulses_the_gate_admits(ticks):
+    sched, gate, tick = scheduler(), PulseGate(ClLimits(), LAYOUT.stimulable_channels), 0
+    for gap, feedback, fb_channels, answer, channels in ticks:
+        tick += gap
+        frames = [Frame.from_channels(tick, k, ch) for k, ch in ((feedback, fb_channels), (answer, channels)) if k]
+        for f in frames:
+            pulses = sched.plan(f)
+            assert gate.admit(pulses, tick * 60_000) == (pulses, {})
