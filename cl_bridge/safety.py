@@ -50,11 +50,12 @@ Phases = Sequence[Tuple[int, float]]  # ((duration_us, signed current_uA), ...) 
 
 
 def _is_int(x: object) -> bool:
-    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+    """An integer (numpy's too), not a bool. `type(x) is int` first: the ABC check costs ~1 us per call."""
+    return type(x) is int or (isinstance(x, numbers.Integral) and not isinstance(x, bool))
 
 
 def _is_real(x: object) -> bool:
-    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+    return type(x) is float or type(x) is int or (isinstance(x, numbers.Real) and not isinstance(x, bool))
 
 
 @dataclass(frozen=True)
