@@ -15,6 +15,14 @@ time. A stim plan run at an absolute timestamp does not slide: `plan.run(at_time
 One plan per distinct onset carries all its channels, one `plan.stim` per channel (a multi-channel ChannelSet
 would make the SDK insert a sync).
 
+A pulse at the very start of a window (at_us = 0) must be commanded `lead_us` before the window starts, but in
+accelerated time the simulator stands exactly at the window's start when the bridge stimulates it (it has just
+read the previous window). So the device reads each window `readout_lag` frames early (lead_us rounded up to
+whole frames: 2 frames = 80 us): read_spike_counts(ws, n) counts the spikes of [ws - lag, ws - lag + n). No
+evoked spike comes within 80 us of its pulse (latencies are milliseconds), so the window a pulse's response
+falls in is unchanged, and the first window starts `lag` frames after the device's first timestamp so that it
+never reaches before the recording.
+
 In accelerated time (CL_SDK_ACCELERATED_TIME=1) the simulator's producer only advances when the program reads,
 and delivers each committed stim to the data source before it produces the block that contains the stim, so
 spikes evoked by a window's pulses can fall inside the same window. Reading a window far ahead (the rig's 9.7 s
@@ -140,7 +148,7 @@ class ClDevice(AbstractContextManager):
         device._design = stim_design or (sdk.StimDesign if sdk else _PlainDesign)
         device._channel_set = channel_set or (sdk.ChannelSet if sdk else (lambda *chs: tuple(chs)))
         device._neurons = neurons
-        device.origin = int(neurons.timestamp())
+        device.origin = int(neurons.timestamp()) + device.readout_lag
         return device
 
     def open(self) -> "ClDevice":
@@ -165,7 +173,7 @@ class ClDevice(AbstractContextManager):
         self._design, self._channel_set = cl.StimDesign, cl.ChannelSet
         self._context = cl.open()
         self._neurons = self._context.__enter__()
-        self.origin = int(self._neurons.timestamp())
+        self.origin = int(self._neurons.timestamp()) + self.readout_lag
         _log.info("CL device open: source=%s accelerated=%s origin=%d", self.source, self.accelerated, self.origin)
         return self
 
@@ -215,19 +223,26 @@ class ClDevice(AbstractContextManager):
         """The device's current timestamp (25 kHz frames)."""
         return int(self._require_open().timestamp())
 
+    @property
+    def readout_lag(self) -> int:
+        """Frames by which each read trails the stimulated window (see the module docstring)."""
+        return -(-self.lead_us // FRAME_US)
+
     def window_start(self, tick: int) -> int:
         """The first frame of rig tick `tick`'s window in lockstep: origin + tick * 1500."""
         if self.origin is None:
             raise DeviceError("device is not open: call open() first")
         return self.origin + int(tick) * FRAMES_PER_WINDOW
 
-    def next_window_start(self) -> int:
-        """REALTIME: the earliest window start at which every pulse with at_us >= lead_us can still be placed."""
-        return self.timestamp() + 1
+    def next_window_start(self, margin_us: int = 1000) -> int:
+        """REALTIME: a window start at which every pulse (at_us >= 0, lead <= lead_us) can still be placed,
+        `margin_us` after the earliest possible one so that the clock's advance while the pulses are queued
+        does not make the first of them late."""
+        return self.timestamp() + self.readout_lag + -(-int(margin_us) // FRAME_US)
 
     def latest_window_start(self, n_frames: int = FRAMES_PER_WINDOW) -> int:
         """REALTIME: the start of the latest complete window of n_frames (readable without waiting)."""
-        return self.timestamp() - int(n_frames)
+        return self.timestamp() - int(n_frames) + self.readout_lag
 
     # ------------------------------------------------------------------------------------------ stimulation
     def stimulate(self, pulses: Sequence, window_start_ts: int) -> int:
@@ -244,16 +259,16 @@ class ClDevice(AbstractContextManager):
         by_onset: Dict[int, List] = {}
         late = misplaced = 0
         for pulse in admitted:
-            at_us = int(round(pulse.at_us))
-            if at_us < self.lead_us or at_us % SDK_STEP_US:
-                misplaced += 1  # cannot be placed exactly from the window's start: never shifted silently
+            at_us, lead = int(round(pulse.at_us)), int(getattr(pulse, "lead_us", self.lead_us))
+            if at_us < 0 or at_us % SDK_STEP_US or lead < 80 or lead % SDK_STEP_US:
+                misplaced += 1  # cannot be placed exactly: never shifted silently
                 continue
-            by_onset.setdefault(at_us, []).append(pulse)
+            lead += (at_us - lead) % FRAME_US  # 0 or 20 us more, so that the run timestamp is a whole frame
+            by_onset.setdefault((at_us, lead), []).append(pulse)
         delivered = 0
-        for at_us in sorted(by_onset):
-            lead = self.lead_us + (at_us - self.lead_us) % FRAME_US  # makes the run timestamp a whole frame
+        for at_us, lead in sorted(by_onset):
             run_at = window_start_ts + (at_us - lead) // FRAME_US
-            group = by_onset[at_us]
+            group = by_onset[(at_us, lead)]
             if run_at < now:
                 late += len(group)  # the SDK would run it now, i.e. late: refuse instead
                 continue
@@ -303,7 +318,7 @@ class ClDevice(AbstractContextManager):
         neurons = self._require_open()
         if n_frames <= 0:
             raise DeviceError(f"n_frames must be > 0, got {n_frames!r}")
-        result = neurons.read(int(n_frames), int(from_ts), analysis=True)
+        result = neurons.read(int(n_frames), int(from_ts) - self.readout_lag, analysis=True)
         channels = [s.channel for s in result.spikes]
         self.last_stims = [(int(s.timestamp), int(s.channel)) for s in result.stims]
         if not channels:
