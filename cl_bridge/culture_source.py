@@ -1,0 +1,72 @@
+"""cl-sdk data source around the responsive culture (cl_bridge/culture.py), and its factory.
+
+Registered by ClDevice as
+    cl.sim.set_simulator_data_source("cl_bridge.culture_source:make_source", config={...})
+config (JSON): {"seed": int, "layout": {"electrodes": {...}, "motor": {...}} (default: the bridge's default
+layout), "plasticity": bool, "params": {CultureParams field: value}}.
+
+The simulator's producer (a subprocess) calls on_stims() with every committed pulse before it asks read() for the
+frames that contain it, and reads in order: exactly what Culture needs. Frames are returned as None (the
+simulator fills zeros): the bridge reads spikes, and a flat trace costs nothing to produce. Spikes carry the same
+zero waveform object, with its mean given, so the simulator does not compute one per spike.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+from cl.sim import DataSourceBatch, DataSourceSpike, DataSourceStim, SimulatorDataSource, SimulatorDataSourceMetadata
+
+from cl_bridge.culture import CHANNEL_COUNT, Culture, CultureLayout, CultureParams
+
+__all__ = ["CultureSource", "make_source"]
+
+_SPIKE_SAMPLES = 75  # cl._sim._data_buffer.SPIKE_SAMPLES_TOTAL
+_FLAT = np.zeros(_SPIKE_SAMPLES, dtype=np.float32)
+
+
+class CultureSource(SimulatorDataSource):
+    def __init__(self, seed: int = 0, layout: Optional[Mapping[str, Any]] = None, plasticity: bool = False,
+                 params: Optional[Mapping[str, Any]] = None) -> None:
+        # validate in the parent process too, so a bad config fails with its message before the subprocess starts
+        self._layout = CultureLayout.from_dict(layout) if layout is not None else CultureLayout.default()
+        self._params = CultureParams.from_dict(params or {})
+        self._seed, self._plasticity = int(seed), bool(plasticity)
+        self._metadata = SimulatorDataSourceMetadata(channel_count=CHANNEL_COUNT)
+        self.culture: Optional[Culture] = None
+
+    @property
+    def metadata(self) -> SimulatorDataSourceMetadata:
+        return self._metadata
+
+    def open(self) -> None:
+        self.culture = Culture(self._layout, self._seed, self._params, self._plasticity)
+
+    def close(self) -> None:
+        self.culture = None
+
+    def on_stims(self, stims: Sequence[DataSourceStim]) -> None:
+        culture = self.culture
+        if culture is None:
+            return
+        for stim in sorted(stims, key=lambda s: (s.timestamp, s.channel)):
+            culture.stimulate(stim.timestamp, stim.channel, stim.phase_durations_us, stim.phase_currents_uA)
+
+    def on_stim(self, stim: DataSourceStim) -> None:
+        self.on_stims((stim,))
+
+    def read(self, from_timestamp: int, frame_count: int) -> DataSourceBatch:
+        if self.culture is None:
+            self.open()
+        ts, ch = self.culture.spikes(from_timestamp, frame_count)
+        if ts.size == 0:
+            return DataSourceBatch(frames=None)
+        spikes = [DataSourceSpike(timestamp=t, channel=c, samples=_FLAT, channel_mean_sample=0.0)
+                  for t, c in zip(ts.tolist(), ch.tolist())]
+        return DataSourceBatch(frames=None, spikes=spikes)
+
+
+def make_source(seed: int = 0, layout: Optional[Mapping[str, Any]] = None, plasticity: bool = False,
+                params: Optional[Mapping[str, Any]] = None) -> CultureSource:
+    """The factory cl-sdk calls (with the config as keyword arguments) in the parent and in the producer."""
+    return CultureSource(seed=seed, layout=layout, plasticity=plasticity, params=params)
