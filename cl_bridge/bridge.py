@@ -67,21 +67,25 @@ class ClBridge:
         self.refused: Counter = Counter()  # reason -> pulses, since creation (gate and device)
         self.delivered = 0
 
-    def on_frame(self, frame: Frame, window_start_ts: int) -> BridgeStep:
+    def on_frame(self, frame: Frame, window_start_ts: int, read_ts: Optional[int] = None) -> BridgeStep:
+        """read_ts: where the decoded window starts, if not at the stimulated one (REALTIME: the latest complete
+        window, so that no answer waits for the window to pass)."""
         skipped_before = Counter(self.scheduler.skipped)
         planned = self.scheduler.plan(frame)
         admitted, refused = self.gate.admit(planned, window_start_ts * SAMPLE_US)
         delivered = self.device.stimulate(admitted, window_start_ts) if admitted else 0
-        if delivered < len(admitted):
+        given = admitted
+        if delivered < len(admitted):  # e.g. a frame for a window already past: the device refused them
             refused[DEVICE_REFUSED] = len(admitted) - delivered
+            given = list(getattr(self.device, "last_delivered", []))
         self.refused.update(refused)
         self.delivered += delivered
         counts, motor = None, None
         kind = FrameKind(frame.kind)
         if kind in READ_WINDOW:
-            counts = check_spike_counts(self.device.read_spike_counts(window_start_ts,
-                                                                      self.device.frames_per_window))
+            counts = check_spike_counts(self.device.read_spike_counts(
+                window_start_ts if read_ts is None else read_ts, self.device.frames_per_window))
             if kind in ANSWERED:
                 motor = decode_motor(counts, self.layout)
         skipped = dict(self.scheduler.skipped - skipped_before)
-        return BridgeStep(motor, admitted, refused, counts, skipped)
+        return BridgeStep(motor, given, refused, counts, skipped)

@@ -127,6 +127,7 @@ class ClDevice(AbstractContextManager):
         self.refused: Counter = Counter()
         self.delivered_total = 0
         self.last_stims: List[Tuple[int, int]] = []  # (timestamp, channel) the last read saw delivered
+        self.last_delivered: List = []  # the pulses the last stimulate() handed to the SDK
         self.origin: Optional[int] = None
         self._neurons = None
         self._context = None  # the cl.open() context manager while this device owns it
@@ -250,6 +251,7 @@ class ClDevice(AbstractContextManager):
         CL frame `window_start_ts`. Returns how many were handed to the SDK; the rest are counted in
         `refused` (reason -> count) and logged. Never raises for a refused pulse."""
         neurons = self._require_open()
+        self.last_delivered = []
         if not pulses:
             return 0
         window_start_ts = int(window_start_ts)
@@ -282,6 +284,7 @@ class ClDevice(AbstractContextManager):
                 _log.error("cl-sdk refused %d pulse(s) at +%d us: %s", len(group), at_us, error)
                 continue
             delivered += len(group)
+            self.last_delivered.extend(group)
         if misplaced:
             self._count_refused({"placement": misplaced})
         if late:

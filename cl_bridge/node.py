@@ -27,8 +27,6 @@ from rig_interfaces.seeding import session_streams
 from rig_interfaces.status import Status
 from stim_encoder.encoding import FrameKind
 
-ANSWERED = (FrameKind.SENSORY, FrameKind.NONE)
-
 
 class ClBridgeNode(LifecycleNode):
     def __init__(self) -> None:
@@ -41,11 +39,7 @@ class ClBridgeNode(LifecycleNode):
         self.finished = Future()  # never completes: the orchestrator stops this node
         self.bad_input, self.refused_pulses = {}, {}
         self.device, self.bridge, self.active = None, None, False
-        qos = rig_qos()
-        self.cmd_pub = self.create_publisher(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, qos)
-        self.spikes_pub = self.create_publisher(c.import_type(c.BRIDGE_SPIKES_TOPIC), c.BRIDGE_SPIKES_TOPIC, qos)
-        self.stim_pub = self.create_publisher(c.import_type(c.BRIDGE_STIM_TOPIC), c.BRIDGE_STIM_TOPIC, qos)
-        self.create_subscription(c.import_type(c.FRAME_TOPIC), c.FRAME_TOPIC, self.on_frame, qos)
+        self.cmd_pub = self.spikes_pub = self.stim_pub = None
         if self.declare_parameter("autostart", True).value:
             self.trigger_configure()
             self.trigger_activate()
@@ -57,10 +51,13 @@ class ClBridgeNode(LifecycleNode):
         from cl_bridge.device import ClDevice  # the only module that imports cl (Python >= 3.12)
 
         seed = int(session_streams(self.cfg.seed).agent.integers(2**31 - 1))
-        device = ClDevice(seed=seed, source=self.settings.source, accelerated=not self.realtime,
-                          layout=self.layout, settings=self.settings)
-        device.open()
-        return device
+        layout = {"electrodes": {e: list(ch) for e, ch in self.layout.electrodes.items()},
+                  "motor": {r: list(ch) for r, ch in self.layout.motor.items()}}
+        device = ClDevice(seed, self.settings.source, accelerated=not self.realtime,
+                          culture_config={"layout": layout, "plasticity": self.settings.plasticity},
+                          visualisation=self.settings.visualisation,
+                          allowed_channels=self.layout.stimulable_channels, lead_us=self.settings.lead_us)
+        return device.open()
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
@@ -71,6 +68,13 @@ class ClBridgeNode(LifecycleNode):
             self.finished.set_result(None)  # the process exits 1; the orchestrator reports it with this log
             return TransitionCallbackReturn.FAILURE
         self.bridge = ClBridge(self.settings, self.layout, self.device)
+        # the topics come only with an open device: the game, which starts once a node takes /stim/frame and
+        # sends /paddle/cmd, never waits out the device's opening on its first tick
+        qos = rig_qos()
+        self.cmd_pub = self.create_publisher(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, qos)
+        self.spikes_pub = self.create_publisher(c.import_type(c.BRIDGE_SPIKES_TOPIC), c.BRIDGE_SPIKES_TOPIC, qos)
+        self.stim_pub = self.create_publisher(c.import_type(c.BRIDGE_STIM_TOPIC), c.BRIDGE_STIM_TOPIC, qos)
+        self.create_subscription(c.import_type(c.FRAME_TOPIC), c.FRAME_TOPIC, self.on_frame, qos)
         self.get_logger().info(f"device open: source {self.settings.source}, "
                                f"{'realtime' if self.realtime else 'accelerated'} time")
         return TransitionCallbackReturn.SUCCESS
@@ -116,20 +120,25 @@ class ClBridgeNode(LifecycleNode):
         if reason is not None:  # the rig's own envelope first, then every pulse against the CL limits
             counted_warning(self, self.bad_input, "refused_frames", f"refused a stimulation frame: {reason}")
             return
-        for window in self.bridge.on_frame(frame):  # this frame's window, and any earlier ones it closed
-            self._publish(window)
+        if self.realtime:  # the device's clock runs on its own: the next window it can still stimulate in, and
+            # the latest complete one to decode (the response to the frames before: no answer waits 60 ms)
+            step = self.bridge.on_frame(frame, self.device.next_window_start(),
+                                        read_ts=self.device.latest_window_start())
+        else:  # LOCKSTEP on the simulator's accelerated time: tick k's window is origin + k * 1500 frames
+            step = self.bridge.on_frame(frame, self.device.window_start(frame.tick))
+        self._publish(step, frame.kind, msg.header.stamp)
 
-    def _publish(self, window) -> None:
-        stamp = c.stamp_msg(self.sim_clock, window.tick)  # a window's stamp names its tick, as every stamp does
-        for reason, n in window.refused.items():
+    def _publish(self, step, kind: FrameKind, stamp) -> None:
+        for reason, n in step.refused.items():
             self.refused_pulses[reason] = self.refused_pulses.get(reason, 0) + n
             self.get_logger().warning(f"refused {n} pulse(s) before the SDK: {reason}", throttle_duration_sec=5)
-        if window.delivered:
-            self.stim_pub.publish(c.stim_to_msg(window.delivered, window.kind, stamp))
-        if window.spike_counts is not None:
-            self.spikes_pub.publish(c.spikes_to_msg(window.spike_counts, stamp))
-        if window.motor is not None:
-            self.cmd_pub.publish(c.motor_to_msg(window.motor, stamp))
+        if step.delivered:
+            self.stim_pub.publish(c.stim_to_msg([c.DeliveredPulse(p.channel, p.at_us, p.phase_us, p.current_uA)
+                                                 for p in step.delivered], kind, stamp))
+        if step.spike_counts is not None:
+            self.spikes_pub.publish(c.spikes_to_msg(step.spike_counts, stamp))
+        if step.motor is not None:
+            self.cmd_pub.publish(c.motor_to_msg(step.motor, stamp))
 
     def close(self) -> None:
         if self.device is not None:
@@ -138,7 +147,7 @@ class ClBridgeNode(LifecycleNode):
         # contamination (a gain that maps the rig's own frames over 3 uA is a configuration, not an attack)
         bad = dict(self.bad_input, **{f"refused_pulses:{r}": n for r, n in self.refused_pulses.items()})
         self.status.send(Status.DONE, bad_input=bad)
-        drain((self.cmd_pub, self.spikes_pub, self.stim_pub))
+        drain([p for p in (self.cmd_pub, self.spikes_pub, self.stim_pub) if p is not None])
         self.get_logger().info(f"cl_bridge done; bad input {self.bad_input}; refused pulses {self.refused_pulses}")
 
 
