@@ -129,7 +129,7 @@ class ClBridgeNode(LifecycleNode):
         self._publish(step, frame.kind, msg.header.stamp)
 
     def _publish(self, step, kind: FrameKind, stamp) -> None:
-        for reason, n in step.refused.items():
+        for reason, n in list(step.refused.items()) + list(step.skipped.items()):
             self.refused_pulses[reason] = self.refused_pulses.get(reason, 0) + n
             self.get_logger().warning(f"refused {n} pulse(s) before the SDK: {reason}", throttle_duration_sec=5)
         if step.delivered:

@@ -249,6 +249,9 @@ def cmd_analyze(args) -> int:
         plot_rally_lengths(log.episodes, str(plot), timing=args.timing, title=title)
         diag_plot = plot_agent_diagnostics(log.diagnostics_per_episode, log.episodes, str(agent_plot),
                                            timing=args.timing, title=f"{title}: agent diagnostics")
+    neural_plot = None
+    if log.neural is not None:  # a bridged session: firing rates by region beside the game
+        neural_plot = _plot_neural(log, args.mcap.with_name(f"{stem}_neural.png"), title)
     if args.json:
         print(json.dumps({"metrics": metrics, "message_counts": log.counts, "complete_file": log.complete_file,
                           "file": log.check._asdict(), "undecodable": log.undecodable,
@@ -269,7 +272,29 @@ def cmd_analyze(args) -> int:
     print(format_metrics(metrics))
     if log.episodes:
         print(f"plot: {plot}" + (f"\nagent diagnostics (Gamma, NTE of B / C / CL): {diag_plot}" if diag_plot else ""))
+    if neural_plot:
+        print(f"neural activity (firing rate by region, {log.neural.pulses_delivered} pulses delivered): "
+              f"{neural_plot}")
     return 0
+
+
+def _plot_neural(log, path: Path, title: str) -> Optional[Path]:
+    """The bridge's regions (from the session's layout setting, else the default layout) and their rates."""
+    from cl_bridge.layout import LayoutError, load_layout
+    from recorder.neural import plot_bridge_activity
+
+    params = log.config.get("agent_params") or {}
+    try:
+        layout = load_layout(params.get("layout") or None if isinstance(params, dict) else None)
+    except LayoutError as exc:
+        print(f"rig analyze: warning: no neural plot: {exc}", file=sys.stderr)
+        return None
+    regions = {"motor up": layout.motor["up"], "motor down": layout.motor["down"],
+               "sensory s0-s7": [ch for e, chs in layout.electrodes.items() if e.startswith("s") for ch in chs],
+               "proprioceptive p0-p7": [ch for e, chs in layout.electrodes.items() if e.startswith("p")
+                                        for ch in chs]}
+    plot_bridge_activity(log.neural, regions, log.episodes, str(path), title=f"{title}: the culture")
+    return path
 
 
 def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -> int:
