@@ -41,19 +41,34 @@ def test_a_bridged_session_is_complete_and_logs_the_neural_side(tmp_path, cl_ok,
     m = metrics_of(tmp_path / source)
     counts = m["message_counts"]
     assert m["config"]["agent"] == "cl" and m["config"]["agent_params"].get("source", "noise") == source
-    assert counts["/paddle/cmd"] > 400  # 30 s of rally ticks, minus serve pauses after misses
+    assert counts["/paddle/cmd"] > 100  # 500 ticks, less 162 of waiting after each miss
     assert counts["/bridge/spikes"] >= counts["/paddle/cmd"]  # one window per answered tick at least
     assert counts["/bridge/stim"] > 0
     assert m["game_end_statistics"]["timeouts"] == 0
 
 
-def test_the_same_seed_gives_the_same_table_through_the_bridge(tmp_path, cl_ok):
-    tables = []
+def neural_record(mcap):
+    """Every command and every window's spike counts, by stamp, as the log holds them."""
+    from recorder.mcap_io import read_messages
+
+    out = []
+    for rec in read_messages(str(mcap), ["/paddle/cmd", "/bridge/spikes"]):
+        stamp = (rec.message.header.stamp.sec, rec.message.header.stamp.nanosec)
+        value = rec.message.twist.linear.y if rec.topic == "/paddle/cmd" else tuple(rec.message.position)
+        out.append((rec.topic, stamp, value))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("source", ["noise", "culture"])
+def test_the_same_seed_gives_the_same_session_through_the_bridge(tmp_path, cl_ok, source):
+    records = []
     for name in ("a", "b"):
-        run = rig_run(tmp_path / name, "--minutes", "0.3", "--seed", "4", "--agent-param", "source=culture")
+        run = rig_run(tmp_path / name, "--minutes", "0.3", "--seed", "4", "--agent-param", f"source={source}")
         assert run.returncode == 0, run.stdout + run.stderr
-        tables.append((tmp_path / name / "episodes.csv").read_text())
-    assert tables[0] == tables[1] and len(tables[0].splitlines()) > 2
+        records.append(neural_record(tmp_path / name / "session.mcap"))
+    assert len(records[0]) > 200 and records[0] == records[1]
+    other = rig_run(tmp_path / "c", "--minutes", "0.3", "--seed", "5", "--agent-param", f"source={source}")
+    assert other.returncode == 0 and neural_record(tmp_path / "c" / "session.mcap") != records[0]
 
 
 def test_sigkill_of_the_bridge_is_reported_and_the_log_closed(tmp_path, cl_ok):
