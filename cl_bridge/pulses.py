@@ -30,6 +30,7 @@ here (the miss electrode is drawn by the encoder).
 from __future__ import annotations
 
 import math
+import numbers
 from collections import Counter
 from dataclasses import dataclass
 from fractions import Fraction
@@ -99,17 +100,17 @@ class PulseScheduler:
         self._phase_tick: Dict[str, int] = {}  # electrode -> the last tick its rate code ran
         self._last_pulse: Dict[int, int] = {}  # channel -> absolute time (us) of its latest planned pulse
         self._feedback: Dict[int, List[int]] = {}  # channel -> absolute times (us) of recent feedback pulses
-        self._held: List[Tuple[int, Pulse]] = []  # (absolute time, pulse with at_us = 0) of later windows
+        self._held: List[Tuple[int, Pulse]] = []  # (absolute time us, pulse) of burst pulses for later windows
         self._tick: Optional[int] = None
         self._answered: Optional[int] = None  # the last tick with a sensory or none frame
 
     def plan(self, frame: Frame) -> List[Pulse]:
         kind = FrameKind(frame.kind)
-        self._check_order(frame.tick, kind)
-        start = frame.tick * self.window_us
+        tick = self._check_order(frame.tick, kind)
+        start = tick * self.window_us
         pulses = self._release_held(start)
         if kind == FrameKind.SENSORY:
-            pulses += self._rate_code(frame, start)
+            pulses += self._rate_code(frame, tick, start)
         elif kind == FrameKind.PREDICTABLE:
             pulses += self._feedback_pulses(frame, start, HIT_BURST_US)
         elif kind == FrameKind.UNPREDICTABLE:
@@ -117,9 +118,10 @@ class PulseScheduler:
         return sorted(pulses, key=lambda p: (p.at_us, p.channel))
 
     # -- frame order ---------------------------------------------------------------------------------------
-    def _check_order(self, tick: int, kind: FrameKind) -> None:
-        if isinstance(tick, bool) or not isinstance(tick, int) or tick < 0:
+    def _check_order(self, tick: int, kind: FrameKind) -> int:
+        if isinstance(tick, bool) or not isinstance(tick, numbers.Integral) or tick < 0:
             raise ValueError(f"frame tick must be an integer >= 0, got {tick!r}")
+        tick = int(tick)
         if self._tick is not None and tick < self._tick:
             raise ValueError(f"frame for tick {tick} after tick {self._tick}: ticks must not go back")
         if kind in (FrameKind.SENSORY, FrameKind.NONE):
@@ -127,6 +129,7 @@ class PulseScheduler:
                 raise ValueError(f"a second {kind} frame for tick {tick}")
             self._answered = tick
         self._tick = tick
+        return tick
 
     # -- the pulses of one electrode -----------------------------------------------------------------------
     def _shape(self, frame: Frame, i: int) -> Optional[Tuple[float, int]]:
@@ -151,10 +154,10 @@ class PulseScheduler:
                 yield i, name, rate
 
     # -- sensory frames: the rate code ---------------------------------------------------------------------
-    def _rate_code(self, frame: Frame, start: int) -> List[Pulse]:
+    def _rate_code(self, frame: Frame, tick: int, start: int) -> List[Pulse]:
         pulses = []
         for i, name, rate in self._active(frame):
-            carried = self._phase_tick.get(name) == frame.tick - 1
+            carried = self._phase_tick.get(name) == tick - 1
             phase = self._phase.get(name, Fraction(0)) if carried else Fraction(0)
             r = Fraction(rate)
             shape = self._shape(frame, i)
@@ -173,7 +176,7 @@ class PulseScheduler:
                             pulses.append(self._pulse(ch, t_abs, start, shape))
                 n += 1
             end = phase + r * Fraction(self.window_us, US_PER_S)
-            self._phase[name], self._phase_tick[name] = end - math.floor(end), frame.tick
+            self._phase[name], self._phase_tick[name] = end - math.floor(end), tick
         return pulses
 
     def _masked(self, channel: int, t_abs: int) -> bool:

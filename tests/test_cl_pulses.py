@@ -267,3 +267,10 @@ def test_frames_inside_the_envelope_give_pulses_the_gate_admits(ticks):
         for f in frames:
             pulses = sched.plan(f)
             assert gate.admit(pulses, tick * 60_000) == (pulses, {})
+
+
+def test_a_numpy_tick_is_a_tick():
+    import numpy as np
+    assert scheduler().plan(frame(np.int64(4), s0=(4, 75, 200))) == [Pulse(24, 0, 200, 1.125, 80)]
+    with pytest.raises(ValueError, match="tick must be an integer >= 0"):
+        scheduler().plan(frame(-1, s0=(4, 75, 200)))
