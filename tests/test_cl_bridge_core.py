@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cl_bridge.bridge import DEVICE_REFUSED, ClBridge
 from cl_bridge.layout import ElectrodeLayout, load_layout
@@ -207,3 +209,43 @@ def test_settings_that_are_accepted():
                        visualisation=True)
     assert s.lead_us == 120 and s.source == "culture"
     assert BridgeSettings(ua_per_mv=1 / 100).ua_per_mv == 0.01
+
+
+# -- hostile frames: nothing over a limit reaches the device ---------------------------------------------------
+hostile = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, 3.01 / 0.015, 1e9]))
+hostile_channels = st.dictionaries(st.sampled_from(ELECTRODES), st.tuples(hostile, hostile, hostile), max_size=16)
+hostile_ticks = st.lists(st.tuples(st.integers(0, 2), st.sampled_from(list(FrameKind)), hostile_channels),
+                         max_size=30)
+
+
+class SpyDevice(FakeDevice):
+    """Checks every pulse it is given against the limits as stated in CL_SDK.md, independently of safety.py."""
+
+    def __init__(self):
+        super().__init__()
+        self.times = {}
+
+    def stimulate(self, pulses, window_start_ts):
+        for p in pulses:
+            assert p.channel in range(24, 40), p
+            assert math.isfinite(p.current_uA) and 0 < p.current_uA <= 3.0, p
+            assert p.phase_us >= 20 and p.phase_us % 20 == 0 and 2 * p.current_uA * p.phase_us <= 3000, p
+            assert p.lead_us >= 80 and 0 <= p.at_us < 60_000 and p.at_us % 40 == 0, p
+            t = window_start_ts * 40 + p.at_us
+            assert all(abs(t - u) >= 5000 for u in self.times.get(p.channel, ())), p
+            self.times.setdefault(p.channel, []).append(t)
+        return super().stimulate(pulses, window_start_ts)
+
+
+@settings(max_examples=200, deadline=None)
+@given(hostile_ticks)
+def test_no_frame_can_make_the_bridge_give_a_pulse_over_a_limit(ticks):
+    b, tick, answered = ClBridge(BridgeSettings(ua_per_mv=0.02), LAYOUT, SpyDevice()), 0, None
+    for gap, kind, channels in ticks:
+        tick += gap
+        if kind in (FrameKind.SENSORY, FrameKind.NONE):
+            if answered == tick:
+                continue  # a tick is answered once (a second answer is a ValueError: tested in test_cl_pulses)
+            answered = tick
+        step = b.on_frame(Frame.from_channels(tick, kind, channels), ts(tick))
+        assert (step.motor is None) == (kind not in (FrameKind.SENSORY, FrameKind.NONE))
