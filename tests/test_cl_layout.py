@@ -113,3 +113,20 @@ def test_a_layout_may_give_an_electrode_several_channels():
     layout = ElectrodeLayout(electrodes, {"up": (12,), "down": (11,)})
     assert layout.channels_of("s0") == (24, 16)
     assert 16 in layout.stimulable_channels and len(layout.stimulable_channels) == 17
+
+
+def test_the_grid_drawn_in_the_docs_is_the_default_layout():
+    """docs/cl_bridge.md draws the 8 x 8 grid (row 7 at the top, column 0 on the left): check every cell."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "docs" / "cl_bridge.md").read_text()
+    rows = [line.split() for line in text.splitlines() if line.strip().startswith("row ")]
+    assert [int(r[1]) for r in rows] == [7, 6, 5, 4, 3, 2, 1, 0]
+    layout = load_layout()
+    role = {ch: e for e, chans in layout.electrodes.items() for ch in chans}
+    role.update({ch: "U" for ch in layout.motor["up"]})
+    role.update({ch: "D" for ch in layout.motor["down"]})
+    role.update({ch: "G" for ch in (0, 7, 56, 63)})
+    role[4] = "R"
+    for r in rows:
+        row, cells = int(r[1]), r[2:]
+        assert cells == [role.get(col * 8 + row, ".") for col in range(8)], f"row {row}"
