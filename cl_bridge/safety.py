@@ -10,7 +10,7 @@ Limits (uA x us = pC) and where each comes from:
     charge per phase <= 3 nC           StimDesign._PHASE_CHARGE_INJECTION_LIMIT_PC = 3000.0
     charge in total <= 3 nC            the issue's rule: the sum of |charge| over all phases (the SDK accepted
                                        1.5 uA x 2000 us in both phases, 6 nC in total)
-    phases on the 20 us grid, >= 20 us StimDesign._DURATION_BIN_US = 20
+    phases on the 20 us grid, >= 20 us StimDesign._DURATION_BIN_US = 20; at most 3 phases (StimDesign)
     <= 200 Hz on a channel             BurstDesign._BURST_FREQUENCY_LIMIT_HZ = 200: pulses on one channel at
                                        least 1 / 200 Hz = 5 ms apart (start to start), across windows too
     lead >= 80 us, on the 40 us grid   neurons._MINIMUM_LEAD_TIME_US = 80; the SDK turns the lead into whole
@@ -40,6 +40,7 @@ MAX_PHASE_CHARGE_PC = 3000.0  # 3 nC
 MAX_TOTAL_CHARGE_PC = 3000.0  # 3 nC over all phases of one pulse
 MAX_BURST_HZ = 200.0
 MIN_LEAD_US = 80
+MAX_PHASES = 3  # StimDesign takes 1 to 3 (duration, current) pairs
 # The grids: fixed by the hardware's sampling, not limits one may lower.
 PHASE_GRID_US = 20  # a phase lasts a whole number of these, at least one
 SAMPLE_US = 40  # one frame at 25 kHz: pulse times and leads are whole frames
@@ -99,6 +100,7 @@ class ClLimits:
             "width": f"phase width not a whole multiple of {PHASE_GRID_US} us",
             "phase_charge": f"charge per phase above {self.max_phase_charge_pc / 1000:g} nC",
             "total_charge": f"total charge above {self.max_total_charge_pc / 1000:g} nC",
+            "phases": f"more than {MAX_PHASES} phases",
             "polarity": "phases not of alternating polarity",
             "balance": "charge not balanced",
             "length": f"lead + pulse longer than {self.min_interval_us:g} us",
@@ -114,6 +116,8 @@ def check_phases(phases: Phases, limits: ClLimits) -> Optional[str]:
     why = limits.reasons
     if len(phases) < 2:
         return why["balance"]  # a single phase cannot be balanced
+    if len(phases) > MAX_PHASES:
+        return why["phases"]
     total, net = 0.0, 0.0
     for duration, current in phases:
         if not _is_real(current) or not math.isfinite(current):

@@ -93,6 +93,7 @@ def test_total_charge_1_5_uA_for_1000_us_twice_is_3_nC_and_passes_1020_us_is_ref
     (((200, -1.0), (200, 1.0), (200, -1.0)), "balance"),
     (((200, -1.0), (200, -1.0)), "polarity"),
     (((200, -1.0), (200, 0.0), (200, 1.0)), "polarity"),
+    (((100, -1.0), (100, 1.0), (100, -1.0), (100, 1.0)), "phases"),  # balanced, but StimDesign takes 1-3
 ])
 def test_only_charge_balanced_designs_of_alternating_polarity_pass(phases, why):
     assert check_phases(phases, LIMITS) == (None if why is None else WHY[why])
