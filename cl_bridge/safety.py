@@ -12,7 +12,10 @@ Limits (uA x us = pC) and where each comes from:
                                        1.5 uA x 2000 us in both phases, 6 nC in total)
     phases on the 20 us grid, >= 20 us StimDesign._DURATION_BIN_US = 20; at most 3 phases (StimDesign)
     <= 200 Hz on a channel             BurstDesign._BURST_FREQUENCY_LIMIT_HZ = 200: pulses on one channel at
-                                       least 1 / 200 Hz = 5 ms apart (start to start), across windows too
+                                       least 1 / 200 Hz = 5 ms apart (start to start, as delivered: at_us +
+                                       lead_us), across windows too. The SDK does not refuse a closer pulse:
+                                       its simulator silently delays it to 5 ms after the previous one
+                                       (measured, docs/cl_bridge.md), which would shift the rate code
     lead >= 80 us, on the 40 us grid   neurons._MINIMUM_LEAD_TIME_US = 80; the SDK turns the lead into whole
                                        25 kHz frames (lead_us // 40), so a lead off the 40 us grid would be cut
     exact charge balance               not checked by the SDK: the net charge of the phases must be 0
@@ -195,7 +198,7 @@ class PulseGate:
                 candidates.append(p)
         admitted = []
         for p in sorted(candidates, key=lambda p: (p.at_us, p.channel)):
-            t = window_start_us + p.at_us
+            t = window_start_us + p.at_us + p.lead_us  # when the SDK delivers it
             if self._too_close(p.channel, t):
                 refused[why["rate"]] += 1
                 continue

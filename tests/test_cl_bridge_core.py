@@ -231,7 +231,7 @@ class SpyDevice(FakeDevice):
             assert math.isfinite(p.current_uA) and 0 < p.current_uA <= 3.0, p
             assert p.phase_us >= 20 and p.phase_us % 20 == 0 and 2 * p.current_uA * p.phase_us <= 3000, p
             assert p.lead_us >= 80 and 0 <= p.at_us < 60_000 and p.at_us % 40 == 0, p
-            t = window_start_ts * 40 + p.at_us
+            t = window_start_ts * 40 + p.at_us + p.lead_us  # when the SDK delivers it
             assert all(abs(t - u) >= 5000 for u in self.times.get(p.channel, ())), p
             self.times.setdefault(p.channel, []).append(t)
         return super().stimulate(pulses, window_start_ts)

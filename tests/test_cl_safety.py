@@ -172,6 +172,13 @@ def test_a_pulse_is_checked_against_later_pulses_already_admitted_too():
     assert gate.admit([pulse(at_us=25_000)], 0)[1] == {}  # 5 ms before it
 
 
+def test_the_200_Hz_rule_is_measured_between_delivery_times_at_plus_lead():
+    gate = PulseGate(LIMITS, ALLOWED)
+    assert gate.admit([pulse(at_us=0, lead_us=120)], 0)[1] == {}  # delivered at 120 us
+    assert gate.admit([pulse(at_us=5_000, lead_us=80)], 0)[1] == {WHY["rate"]: 1}  # at 5 080 us: 4 960 us later
+    assert gate.admit([pulse(at_us=5_040, lead_us=80)], 0)[1] == {}  # at 5 120 us: 5 000 us later
+
+
 def test_a_window_earlier_than_one_already_admitted_is_refused():
     gate = PulseGate(LIMITS, ALLOWED)
     gate.admit([pulse()], 120_000)
@@ -216,7 +223,7 @@ def test_the_gate_never_admits_a_pulse_over_a_limit(windows):
         assert len(admitted) + sum(refused.values()) == len(window)
         for p in admitted:
             assert within_limits_by_hand(p), p
-            times.setdefault(p.channel, []).append(k * 60_000 + p.at_us)
+            times.setdefault(p.channel, []).append(k * 60_000 + p.at_us + p.lead_us)  # delivered then
     for ts in times.values():
         ts.sort()
         assert all(b - a >= 5000 for a, b in zip(ts, ts[1:]))
