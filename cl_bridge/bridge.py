@@ -67,6 +67,12 @@ class ClBridge:
         self.refused: Counter = Counter()  # reason -> pulses, since creation (gate and device)
         self.delivered = 0
 
+    def stop(self) -> int:
+        """All stimulation stops (the node's deactivation, after device.interrupt_all()): the rest of a hit
+        burst held for later windows is dropped, so nothing planned before the stop is given after it.
+        -> the number of pulses dropped."""
+        return self.scheduler.drop_held()
+
     def on_frame(self, frame: Frame, window_start_ts: int) -> BridgeStep:
         skipped_before = Counter(self.scheduler.skipped)
         planned = self.scheduler.plan(frame)

@@ -49,6 +49,7 @@ SKIP_RATE = f"rate not a number in [0, {MAX_BURST_HZ:g}] Hz"
 SKIP_WIDTH = "width not a finite number >= 0"
 SKIP_MASKED = "sensory pulse within 5 ms of a feedback pulse on its channel"
 SKIP_LOST = "held burst pulse whose window was never planned"
+SKIP_STOPPED = "held burst pulse dropped when stimulation stopped"
 
 
 @dataclass(frozen=True)
@@ -205,6 +206,14 @@ class PulseScheduler:
                     else:
                         self._held.append((t_abs, pulse))
         return pulses
+
+    def drop_held(self) -> int:
+        """Forget the burst pulses held for later windows (when all stimulation stops); -> how many (counted)."""
+        dropped = len(self._held)
+        if dropped:
+            self.skipped[SKIP_STOPPED] += dropped
+        self._held = []
+        return dropped
 
     def _release_held(self, start: int) -> List[Pulse]:
         """Held burst pulses that fall in the window starting at `start`; those of earlier windows are lost."""

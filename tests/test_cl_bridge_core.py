@@ -102,6 +102,15 @@ def test_a_none_frame_calls_no_stimulation_and_answers_0_without_spikes():
     assert dev.calls == [("read", ts(2), WINDOW)] and step.motor == 0.0 and step.delivered == []
 
 
+def test_after_a_stop_the_rest_of_a_hit_burst_is_not_given():
+    b, _ = bridge()
+    b.on_frame(frame(7, FrameKind.PREDICTABLE, **{f"s{i}": (100, 75, 200) for i in range(8)}), ts(7))
+    assert b.stop() == 32  # 4 later pulses x 8 electrodes
+    late = b.on_frame(Frame.empty(8), ts(8))
+    assert late.delivered == [] and b.scheduler.skipped == {"held burst pulse dropped when stimulation stopped": 32}
+    assert b.stop() == 0
+
+
 # -- refusals -----------------------------------------------------------------------------------------------
 def test_a_pulse_over_the_current_limit_never_reaches_the_device():
     # 250 mV is above the rig's envelope, but a foreign frame could carry it: 250 x 0.015 = 3.75 uA
