@@ -54,6 +54,9 @@ class BridgeStep:
 
 
 class ClBridge:
+    """One session's bridge: its scheduler and gate keep their state (phases, held pulses, recent pulse times)
+    from frame to frame, so frames must come in the order the encoder sends them."""
+
     def __init__(self, settings: BridgeSettings, layout: ElectrodeLayout, device: Device,
                  limits: Optional[ClLimits] = None) -> None:
         limits = limits if limits is not None else ClLimits()
