@@ -54,6 +54,9 @@ class BridgeStep:
 
 
 class ClBridge:
+    """One session's bridge: its scheduler and gate keep their state (phases, held pulses, recent pulse times)
+    from frame to frame, so frames must come in the order the encoder sends them."""
+
     def __init__(self, settings: BridgeSettings, layout: ElectrodeLayout, device: Device,
                  limits: Optional[ClLimits] = None) -> None:
         limits = limits if limits is not None else ClLimits()
@@ -66,6 +69,12 @@ class ClBridge:
         self.gate = PulseGate(limits, layout.stimulable_channels)
         self.refused: Counter = Counter()  # reason -> pulses, since creation (gate and device)
         self.delivered = 0
+
+    def stop(self) -> int:
+        """All stimulation stops (the node's deactivation, after device.interrupt_all()): the rest of a hit
+        burst held for later windows is dropped, so nothing planned before the stop is given after it.
+        -> the number of pulses dropped."""
+        return self.scheduler.drop_held()
 
     def on_frame(self, frame: Frame, window_start_ts: int, read_ts: Optional[int] = None) -> BridgeStep:
         """read_ts: where the decoded window starts, if not at the stimulated one (REALTIME: the latest complete

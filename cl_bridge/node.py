@@ -100,6 +100,8 @@ class ClBridgeNode(LifecycleNode):
         self.active = False  # first: no frame handled after this line stimulates
         if self.device is not None:
             self.device.interrupt_all()
+        if self.bridge is not None:
+            self.bridge.stop()  # and the rest of a hit burst held for later windows is dropped
 
     def _close_device(self) -> None:
         if self.device is not None:

@@ -93,6 +93,7 @@ def test_total_charge_1_5_uA_for_1000_us_twice_is_3_nC_and_passes_1020_us_is_ref
     (((200, -1.0), (200, 1.0), (200, -1.0)), "balance"),
     (((200, -1.0), (200, -1.0)), "polarity"),
     (((200, -1.0), (200, 0.0), (200, 1.0)), "polarity"),
+    (((100, -1.0), (100, 1.0), (100, -1.0), (100, 1.0)), "phases"),  # balanced, but StimDesign takes 1-3
 ])
 def test_only_charge_balanced_designs_of_alternating_polarity_pass(phases, why):
     assert check_phases(phases, LIMITS) == (None if why is None else WHY[why])
@@ -171,6 +172,13 @@ def test_a_pulse_is_checked_against_later_pulses_already_admitted_too():
     assert gate.admit([pulse(at_us=25_000)], 0)[1] == {}  # 5 ms before it
 
 
+def test_the_200_Hz_rule_is_measured_between_delivery_times_at_plus_lead():
+    gate = PulseGate(LIMITS, ALLOWED)
+    assert gate.admit([pulse(at_us=0, lead_us=120)], 0)[1] == {}  # delivered at 120 us
+    assert gate.admit([pulse(at_us=5_000, lead_us=80)], 0)[1] == {WHY["rate"]: 1}  # at 5 080 us: 4 960 us later
+    assert gate.admit([pulse(at_us=5_040, lead_us=80)], 0)[1] == {}  # at 5 120 us: 5 000 us later
+
+
 def test_a_window_earlier_than_one_already_admitted_is_refused():
     gate = PulseGate(LIMITS, ALLOWED)
     gate.admit([pulse()], 120_000)
@@ -215,7 +223,7 @@ def test_the_gate_never_admits_a_pulse_over_a_limit(windows):
         assert len(admitted) + sum(refused.values()) == len(window)
         for p in admitted:
             assert within_limits_by_hand(p), p
-            times.setdefault(p.channel, []).append(k * 60_000 + p.at_us)
+            times.setdefault(p.channel, []).append(k * 60_000 + p.at_us + p.lead_us)  # delivered then
     for ts in times.values():
         ts.sort()
         assert all(b - a >= 5000 for a, b in zip(ts, ts[1:]))
