@@ -77,15 +77,16 @@ class CultureParams:
     motor_gain_hz: float = 200.0  # motor firing rate per unit of net drive, per channel
     mutual_inhibition: float = 0.5  # how much each motor region's drive subtracts from the other's
     max_motor_rate_hz: float = 200.0
-    topography: float = 1.0  # 1: the topographic projection; 0: every input drives both regions equally
+    topography: float = 0.3  # 1: the full topographic projection; 0: every input drives both regions equally
     # feedback-dependent plasticity (used only when the culture is made with plasticity=True)
     eligibility_tau_s: float = 1.0
-    learning_rate_predictable: float = 0.5  # weight change per unit of eligibility at a predictable volley
-    learning_rate_unpredictable: float = 0.5  # ... at an unpredictable pulse (a depression)
-    weight_max: float = 1.5
+    learning_rate_predictable: float = 0.02  # log-weight change per unit of eligibility at a predictable volley
+    learning_rate_unpredictable: float = 0.02  # ... at an unpredictable pulse (a depression)
+    weight_min: float = 0.01  # no weight reaches 0 (a silent synapse could never recover)
     volley_min_electrodes: int = 6  # a predictable volley: this many sensory electrodes pulsed together
     volley_refractory_s: float = 0.2  # one predictable event per burst, not one per pulse of it
     out_of_play_s: float = 0.15  # an unpredictable pulse: no proprioceptive pulse for this long
+    unpredictable_gap_s: float = 1.0  # lone pulses at most this far apart form one train (counted once)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -222,6 +223,8 @@ class Culture:
         self._last_pulse_ts = np.full(len(INPUTS), -10**12, dtype=np.int64)
         self._last_proprio_ts = -10**12
         self._last_volley_ts = -10**12
+        self._prev_sensory_ts = -10**12
+        self._train_counted = False
         self._volley_ts, self._volley_electrodes = None, set()
         self._last_evoked = np.full(CHANNEL_COUNT, -10**12, dtype=np.int64)
         self._last_spike = np.full(CHANNEL_COUNT, -10**12, dtype=np.int64)
@@ -277,6 +280,7 @@ class Culture:
         self._push_event(step, 0, electrode, used)
         if electrode >= N_SENSORY:
             self._last_proprio_ts = ts
+            self._train_counted = False  # play again: the next train of lone pulses is a new feedback
         else:
             self._classify_feedback(ts, electrode, step)
 
@@ -299,20 +303,26 @@ class Culture:
             self.stats["evoked"] += int(fire.sum())
 
     def _classify_feedback(self, ts: int, electrode: int, step: int) -> None:
-        """Feedback for plasticity, read from the stimulation's structure alone (docs/culture.md)."""
+        """Feedback for plasticity, read from the stimulation's structure alone (docs/culture.md): a volley on
+        many sensory electrodes at once is predictable; a train of lone sensory pulses with no proprioceptive
+        input (out of play) is unpredictable, counted once per train, at its second pulse (a single sensory pulse
+        after a pause, such as the first of a new rally, is not a train)."""
         p = self.params
         if self._volley_ts != ts:
+            self._prev_sensory_ts = self._volley_ts if self._volley_ts is not None else -10**12
             self._volley_ts, self._volley_electrodes = ts, set()
         self._volley_electrodes.add(electrode)
-        if len(self._volley_electrodes) == p.volley_min_electrodes and \
-                (ts - self._last_volley_ts) >= p.volley_refractory_s * FRAMES_PER_SECOND:
+        n = len(self._volley_electrodes)
+        after_volley = (ts - self._last_volley_ts) >= p.volley_refractory_s * FRAMES_PER_SECOND
+        if n == p.volley_min_electrodes and after_volley:
             self._last_volley_ts = ts
             self.stats["predictable"] += 1
             if self.plasticity:
                 self._push_event(step, 1, 0, p.learning_rate_predictable)
-        elif len(self._volley_electrodes) == 1 and \
+        elif n == 1 and after_volley and not self._train_counted and \
                 (ts - self._last_proprio_ts) >= p.out_of_play_s * FRAMES_PER_SECOND and \
-                (ts - self._last_volley_ts) >= p.volley_refractory_s * FRAMES_PER_SECOND:
+                (ts - self._prev_sensory_ts) <= p.unpredictable_gap_s * FRAMES_PER_SECOND:
+            self._train_counted = True
             self.stats["unpredictable"] += 1
             if self.plasticity:
                 self._push_event(step, 1, 0, -p.learning_rate_unpredictable)
@@ -401,8 +411,11 @@ class Culture:
         _, _, kind, index, value = event
         if kind == 0:
             self._activation[index] += value
-        else:  # plasticity: weights move along the eligibility trace, signed by the feedback
-            self.weights = np.clip(self.weights + value * self.eligibility, 0.0, self.params.weight_max)
+        else:  # plasticity: weights move along the eligibility trace, signed by the feedback, then each input's
+            # two weights are renormalised to sum to 1 (competition between its synapses onto up and down)
+            w = self.weights * np.exp(value * self.eligibility)
+            w = np.maximum(w / w.sum(axis=1, keepdims=True), self.params.weight_min)
+            self.weights = w / w.sum(axis=1, keepdims=True)
 
     def _run_span(self, start: int, end: int) -> None:
         """Steps [start, end) with no input event inside: activations decay geometrically."""
@@ -433,3 +446,31 @@ class Culture:
             post = np.stack([n_up, n_down], axis=1) * (decay * back)[:, None]  # (k, 2)
             self.eligibility = self.eligibility * self._elig_decay ** k + np.outer(self._activation, post.sum(axis=0))
         self._activation = self._activation * self._act_decay ** k
+
+
+class DirectCultureDevice:
+    """The culture behind the bridge's Device interface without cl-sdk (Python 3.11 tests, quick sweeps): pulses
+    go straight to Culture.stimulate at window_start + at_us, spikes come from Culture.spikes. It has no safety
+    gate of its own and no SDK in between: the real path is ClDevice with the culture's data source."""
+
+    frames_per_window = 1500
+
+    def __init__(self, culture: Culture) -> None:
+        self.culture = culture
+        self.origin = 0
+        self.delivered_total = 0
+
+    def window_start(self, tick: int) -> int:
+        return self.origin + int(tick) * self.frames_per_window
+
+    def stimulate(self, pulses, window_start_ts: int) -> int:
+        for p in sorted(pulses, key=lambda p: (p.at_us, p.channel)):
+            width, current = float(p.phase_us), abs(float(p.current_uA))
+            self.culture.stimulate(int(window_start_ts) + int(p.at_us) // FRAME_US, int(p.channel),
+                                   (width, width), (-current, current))
+        self.delivered_total += len(pulses)
+        return len(pulses)
+
+    def read_spike_counts(self, from_ts: int, n_frames: int) -> np.ndarray:
+        _, ch = self.culture.spikes(from_ts, n_frames)
+        return np.bincount(ch, minlength=CHANNEL_COUNT).astype(np.int64)
