@@ -164,8 +164,14 @@ class ClDevice(AbstractContextManager):
         import cl.sim as cl_sim
 
         if self.source == "culture":
+            from cl_bridge.culture_source import make_source
+
             config = dict(self.culture_config)
             config["seed"] = self.culture_seed
+            try:  # here, with its one-line message, rather than as a failure inside the simulator's subprocess
+                make_source(**config)
+            except (TypeError, ValueError) as error:
+                raise DeviceError(f"bad culture config: {error}") from None
             cl_sim.set_simulator_data_source(CULTURE_FACTORY, config=config,
                                              metadata=cl_sim.SimulatorDataSourceMetadata(channel_count=CHANNEL_COUNT))
         else:

@@ -285,3 +285,11 @@ def test_reopening_in_the_same_process_switches_the_source():
         quiet = sum(device.read_spike_counts(device.window_start(k), FRAMES_PER_WINDOW).sum() for k in range(20))
         assert device.origin == device.readout_lag  # a fresh device: time starts again
     assert evoked > 0 and quiet > 0  # the noise source's ~1.4 Hz x 59 channels x 1.2 s
+
+
+@needs_cl
+def test_a_bad_culture_config_fails_before_the_simulator_starts():
+    with pytest.raises(DeviceError, match="bad culture config: unknown culture parameter"):
+        ClDevice(1, "culture", culture_config={"params": {"nonsense": 1}}).open()
+    with pytest.raises(DeviceError, match="bad culture config"):
+        ClDevice(1, "culture", culture_config={"layout": {"electrodes": {}}}).open()
