@@ -30,7 +30,6 @@ from typing import Dict, List, Optional
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
 
 from cl_bridge.bridge import ClBridge  # noqa: E402
 from cl_bridge.culture import culture_config  # noqa: E402

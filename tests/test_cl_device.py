@@ -19,7 +19,7 @@ from cl_bridge.settings import BridgeSettings
 from stim_encoder.encoding import Frame, FrameKind
 
 try:
-    import cl  # noqa: F401
+    import cl  # noqa: F401  (only whether it imports)
 
     HAVE_CL = True
 except ImportError:
