@@ -41,6 +41,7 @@ from rig.loop import SessionConfig, run_session  # noqa: E402
 from rig_interfaces.config import build_encoder, build_game  # noqa: E402
 from rig_interfaces.contract import CMD_THRESHOLD  # noqa: E402
 from rig_interfaces.seeding import session_streams  # noqa: E402
+from stim_encoder.encoding import FrameKind  # noqa: E402
 
 
 def action_for(motor: float) -> Action:
@@ -96,10 +97,32 @@ class ClSession:
     bridge_s: float  # inside ClBridge.on_frame, device excluded
     device_s: float  # inside the device (SDK + simulator)
     motor: List[float] = field(default_factory=list)
+    total_hits: int = 0  # every hit, the unfinished rally's too
+    serves: int = 0  # rallies begun, the unfinished one too
 
     @property
     def hits_per_rally(self) -> float:
         return statistics.fmean(self.hits) if self.hits else math.nan
+
+    @property
+    def hits_per_serve(self) -> float:
+        return self.total_hits / self.serves if self.serves else math.nan
+
+
+class HitCounter:
+    """Counts from the frames a session delivers: a hit is a predictable (hit feedback) frame; a session that ends
+    on a sensory frame ends inside a rally, which counts as begun. The same for the bridge and for the agents."""
+
+    def __init__(self) -> None:
+        self.hits, self.last_kind = 0, None
+
+    def __call__(self, frame) -> None:
+        kind = FrameKind(frame.kind)
+        self.hits += kind == FrameKind.PREDICTABLE
+        self.last_kind = kind
+
+    def serves(self, episodes: int) -> int:
+        return episodes + (self.last_kind in (FrameKind.SENSORY, FrameKind.NONE))
 
 
 def play_cl(seed: int, minutes: float, source: str, plasticity: bool = False) -> ClSession:
@@ -118,6 +141,7 @@ def play_cl(seed: int, minutes: float, source: str, plasticity: bool = False) ->
     bridge = ClBridge(settings, layout, timed)
     frames = answered = 0
     on_frame_s = 0.0
+    counter = HitCounter()
     motors: List[float] = []
     t_run = time.perf_counter()
     try:
@@ -125,6 +149,7 @@ def play_cl(seed: int, minutes: float, source: str, plasticity: bool = False) ->
         while True:
             action = Action.STAY
             for frame in encoder.encode(state):
+                counter(frame)
                 t = time.perf_counter()
                 step = bridge.on_frame(frame, device.window_start(frame.tick))
                 on_frame_s += time.perf_counter() - t
@@ -142,12 +167,16 @@ def play_cl(seed: int, minutes: float, source: str, plasticity: bool = False) ->
     run_s = time.perf_counter() - t_run
     return ClSession(source, plasticity, seed, [e.hits for e in game.episodes], game.state.tick, frames, answered,
                      bridge.delivered, dict(bridge.refused), device_refused, open_s, run_s,
-                     on_frame_s - timed.seconds, timed.seconds, motors)
+                     on_frame_s - timed.seconds, timed.seconds, motors, counter.hits,
+                     counter.serves(len(game.episodes)))
 
 
-def play_random(seed: int, minutes: float) -> List[int]:
-    result = run_session(SessionConfig(seed=seed, agent="random", episodes=None, minutes=minutes))
-    return [e.hits for e in result.episodes]
+def play_random(seed: int, minutes: float):
+    """The rig's random agent, in the rig's own in-process loop: (hits of each rally, hits per serve)."""
+    counter = HitCounter()
+    result = run_session(SessionConfig(seed=seed, agent="random", episodes=None, minutes=minutes), on_frame=counter)
+    serves = counter.serves(len(result.episodes))
+    return [e.hits for e in result.episodes], (counter.hits / serves if serves else math.nan)
 
 
 def _mean(xs):
@@ -187,38 +216,43 @@ def paired(a: List[float], b: List[float]):
 def evidence(args) -> None:
     t0 = time.perf_counter()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    rows: Dict[str, List[float]] = {"random": [], "noise": [], "culture": [], "culture+plasticity": []}
-    rallies: Dict[str, int] = {k: 0 for k in rows}
+    names = ["random", "noise", "culture"] + (["culture+plasticity"] if args.plasticity else [])
+    per_rally: Dict[str, List[float]] = {k: [] for k in names}
+    per_serve: Dict[str, List[float]] = {k: [] for k in names}
+    rallies: Dict[str, int] = {k: 0 for k in names}
     detail = []
     for seed in seeds:
-        r = play_random(seed, args.minutes)
-        rows["random"].append(_mean(r))
-        rallies["random"] += len(r)
-        line = {"seed": seed, "random": rows["random"][-1]}
+        hits, hps = play_random(seed, args.minutes)
+        per_rally["random"].append(_mean(hits))
+        per_serve["random"].append(hps)
+        rallies["random"] += len(hits)
+        line = {"seed": seed, "random": [round(per_rally["random"][-1], 3), round(hps, 3), len(hits)]}
         for name, source, plastic in (("noise", "noise", False), ("culture", "culture", False),
                                       ("culture+plasticity", "culture", True)):
-            if name == "culture+plasticity" and not args.plasticity:
+            if name not in names:
                 continue
             s = play_cl(seed, args.minutes, source, plastic)
-            rows[name].append(s.hits_per_rally)
+            per_rally[name].append(s.hits_per_rally)
+            per_serve[name].append(s.hits_per_serve)
             rallies[name] += len(s.hits)
-            line[name] = s.hits_per_rally
-            line[name + "_refused"] = sum(s.refused.values())
+            line[name] = [round(s.hits_per_rally, 3), round(s.hits_per_serve, 3), len(s.hits)]
+            line[name + "_refused"] = sum(s.refused.values()) + sum(s.device_refused.values())
         detail.append(line)
         print("  " + json.dumps(line), flush=True)
-    print(f"evidence: {len(seeds)} seeds x {args.minutes:g} simulated min, hits per rally "
-          f"(mean over seeds of each session's mean), {time.perf_counter() - t0:.0f} s")
-    for name, values in rows.items():
-        if not values:
-            continue
-        print(f"  {name:20s} {_mean(values):5.3f} +- {_sd(values):5.3f} (sd over seeds), {rallies[name]} rallies")
-    for name in ("noise", "culture", "culture+plasticity"):
-        if rows[name]:
-            m, se, wins, n = paired(rows[name], rows["random"])
-            print(f"  {name:20s} - random: {m:+.3f} +- {se:.3f} (s.e., paired), above random on {wins}/{n} seeds")
+    print(f"evidence: {len(seeds)} seeds x {args.minutes:g} simulated min, {time.perf_counter() - t0:.0f} s wall")
+    print("  per seed: [hits per completed rally, hits per serve (unfinished rally included), completed rallies]")
+    for label, table in (("hits per rally", per_rally), ("hits per serve", per_serve)):
+        print(f"  {label} (mean over seeds +- sd over seeds):")
+        for name in names:
+            print(f"    {name:20s} {_mean(table[name]):6.3f} +- {_sd(table[name]):6.3f}"
+                  + (f"   {rallies[name]} completed rallies" if table is per_rally else ""))
+        for name in names[1:]:
+            m, se, wins, n = paired(table[name], table["random"])
+            print(f"    {name:20s} - random: {m:+.3f} +- {se:.3f} (s.e., paired over seeds), "
+                  f"above on {wins}/{n} seeds")
     if args.json:
-        Path(args.json).write_text(json.dumps({"seeds": seeds, "minutes": args.minutes, "rows": rows,
-                                               "detail": detail}, indent=1))
+        Path(args.json).write_text(json.dumps({"seeds": seeds, "minutes": args.minutes, "per_rally": per_rally,
+                                               "per_serve": per_serve, "detail": detail}, indent=1))
 
 
 def main(argv: Optional[List[str]] = None) -> None:
