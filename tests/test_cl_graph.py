@@ -25,8 +25,11 @@ def cl_ok():
 
 
 def rig_run(out, *extra, timeout=600):
+    # a generous lockstep timeout: on a loaded machine a stalled tick would be played as 'stay' and change the
+    # session; here every tick must be answered by the bridge
     return subprocess.run([sys.executable, "-m", "rig.cli", "run", "--agent", "cl", "--no-progress",
-                           "--out", str(out), *extra], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+                           "--lockstep-timeout", "60", "--out", str(out), *extra], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
 
 
 def metrics_of(out):
