@@ -125,7 +125,10 @@ def player_parameters(agent: str) -> Dict[str, object]:
     """The parameters of whoever plays, with their defaults: a rig agent's, or the CL bridge's settings."""
     if agent == CL_AGENT:
         return {f.name: f.default for f in dataclasses.fields(BridgeSettings)}
-    return agent_parameters(agent)
+    try:
+        return agent_parameters(agent)
+    except ValueError as exc:  # the registry knows the rig's own agents; the session knows who else may play
+        raise ValueError(f"{exc}, {CL_AGENT}, {EXTERNAL_AGENT}") from None
 
 
 def typed_player_param(agent: str, key: str, value):
