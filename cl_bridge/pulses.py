@@ -96,6 +96,7 @@ class PulseScheduler:
 
     def __init__(self, layout: ElectrodeLayout, settings: BridgeSettings, window_us: int = WINDOW_US) -> None:
         self.layout, self.settings, self.window_us = layout, settings, window_us
+        self._window_s = Fraction(window_us, US_PER_S)
         self.skipped: Counter = Counter()  # reason -> pulses not planned, since creation
         self._phase: Dict[str, Fraction] = {}  # electrode -> rate-code phase in [0, 1) at the end of its last tick
         self._phase_tick: Dict[str, int] = {}  # electrode -> the last tick its rate code ran
@@ -176,7 +177,7 @@ class PulseScheduler:
                         else:
                             pulses.append(self._pulse(ch, t_abs, start, shape))
                 n += 1
-            end = phase + r * Fraction(self.window_us, US_PER_S)
+            end = phase + r * self._window_s
             self._phase[name], self._phase_tick[name] = end - math.floor(end), tick
         return pulses
 
@@ -196,8 +197,9 @@ class PulseScheduler:
             if shape is None:
                 continue
             count = 1 if burst_us is None else max(1, round(rate * burst_us / US_PER_S))
+            period_us = US_PER_S / Fraction(rate)
             for k in range(count):
-                t_abs = t0 + _floor_to_sample(Fraction(k * US_PER_S) / Fraction(rate))
+                t_abs = t0 + _floor_to_sample(k * period_us)
                 for ch in self.layout.channels_of(name):
                     self._feedback.setdefault(ch, []).append(t_abs)
                     pulse = self._pulse(ch, t_abs, start, shape)

@@ -155,10 +155,11 @@ def check_pulse(pulse: "Pulse", limits: ClLimits, allowed: Iterable[int]) -> Opt
         return why["current_nan"]
     if not pulse.current_uA > 0:
         return why["current_sign"]
-    reason = check_phases(pulse.phases(), limits)
+    phases = pulse.phases()
+    reason = check_phases(phases, limits)
     if reason:
         return reason
-    if pulse.lead_us + sum(d for d, _ in pulse.phases()) > limits.min_interval_us:
+    if pulse.lead_us + sum(d for d, _ in phases) > limits.min_interval_us:
         return why["length"]
     return None
 
