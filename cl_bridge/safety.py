@@ -8,8 +8,10 @@ here rather than sent, and so that device.py can re-check the exact design it pa
 Limits (uA x us = pC) and where each comes from:
     |current| <= 3 uA                  StimDesign._CURRENT_LIMIT_UA = 3.0
     charge per phase <= 3 nC           StimDesign._PHASE_CHARGE_INJECTION_LIMIT_PC = 3000.0
-    charge in total <= 3 nC            the issue's rule: the sum of |charge| over all phases (the SDK accepted
-                                       1.5 uA x 2000 us in both phases, 6 nC in total)
+    charge in total <= 3 nC            the sum of |charge| over all phases: the issue's rule, and what the SDK's
+                                       docstrings state ("Total charge must not exceed 3.0 nC", "across all
+                                       phases") though its code checks each phase alone (it accepted 1.5 uA x
+                                       2000 us in both phases, 6 nC in total)
     phases on the 20 us grid, >= 20 us StimDesign._DURATION_BIN_US = 20; at most 3 phases (StimDesign)
     <= 200 Hz on a channel             BurstDesign._BURST_FREQUENCY_LIMIT_HZ = 200: pulses on one channel at
                                        least 1 / 200 Hz = 5 ms apart (start to start, as delivered: at_us +
