@@ -132,11 +132,25 @@ def load_layout(path: Union[str, Path, None] = None) -> ElectrodeLayout:
         text = source.read_text(encoding="utf-8")
     except OSError as e:
         raise LayoutError(f"{label}: cannot be read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise LayoutError(f"{label}: not UTF-8 text") from None
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_no_repeated_keys)
     except json.JSONDecodeError as e:
         raise LayoutError(f"{label}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    except LayoutError as e:
+        raise LayoutError(f"{label}: {e}") from None
     try:
         return layout_from_dict(data)
     except LayoutError as e:
         raise LayoutError(f"{label}: {e}") from None
+
+
+def _no_repeated_keys(pairs):
+    """json's object hook: a key given twice (say "s0" edited in two places) is an error, not a silent last-wins."""
+    seen = {}
+    for key, value in pairs:
+        if key in seen:
+            raise LayoutError(f"key {key!r} is given twice")
+        seen[key] = value
+    return seen

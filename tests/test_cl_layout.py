@@ -105,6 +105,16 @@ def test_missing_file_and_bad_json_are_one_line_errors(tmp_path):
         load_layout(write(tmp_path, "{electrodes"))
     with pytest.raises(LayoutError, match="must be a JSON object"):
         load_layout(write(tmp_path, "[1, 2]"))
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(b"\xff\xfe\x00{")
+    with pytest.raises(LayoutError, match="binary.json: not UTF-8 text"):
+        load_layout(binary)
+
+
+def test_an_electrode_given_twice_in_the_file_is_refused(tmp_path):
+    text = json.dumps(default_data()).replace('"s1": [25]', '"s1": [25], "s1": [40]')
+    with pytest.raises(LayoutError, match="layout.json: key 's1' is given twice"):
+        load_layout(write(tmp_path, text))
 
 
 def test_a_layout_may_give_an_electrode_several_channels():
