@@ -2,7 +2,6 @@
 
 Times: tick k's window starts at k x 60 000 us; pulse times are floored to 40 us samples."""
 import math
-from fractions import Fraction
 
 import pytest
 from hypothesis import given, settings
