@@ -65,7 +65,7 @@ class ClBridge:
             raise ValueError(f"the device's window of {device.frames_per_window} frames is {window_us} us, "
                              f"not the rig's {limits.window_us} us")
         self.settings, self.layout, self.device, self.limits = settings, layout, device, limits
-        self.scheduler = PulseScheduler(layout, settings, window_us)
+        self.scheduler = PulseScheduler(layout, settings, window_us, limits.min_interval_us)
         self.gate = PulseGate(limits, layout.stimulable_channels)
         self.refused: Counter = Counter()  # reason -> pulses, since creation (gate and device)
         self.delivered = 0

@@ -42,7 +42,7 @@ from cl_bridge.settings import BridgeSettings
 from stim_encoder.encoding import ELECTRODES, Frame, FrameKind
 
 HIT_BURST_US = 100_000  # the hit feedback lasts 100 ms (docs/rig.md, "Feedback" [2nd])
-MIN_INTERVAL_US = round(1e6 / MAX_BURST_HZ)  # 5000 us between two pulses on one channel
+MIN_INTERVAL_US = round(1e6 / MAX_BURST_HZ)  # 5000 us between two pulses on one channel (at most 200 Hz)
 US_PER_S = 1_000_000
 
 SKIP_RATE = f"rate not a number in [0, {MAX_BURST_HZ:g}] Hz"
@@ -92,10 +92,13 @@ class PulseScheduler:
     phase, the latest pulse of each channel and the burst pulses held for later windows.
 
     Ticks must not go back; within one tick a feedback frame may precede its sensory (or none) frame, as the
-    encoder sends them. Tick k's window starts at k x window_us."""
+    encoder sends them. Tick k's window starts at k x window_us. min_interval_us is the gate's shortest time
+    between two pulses on a channel, which feedback waits for and sensory pulses yield to."""
 
-    def __init__(self, layout: ElectrodeLayout, settings: BridgeSettings, window_us: int = WINDOW_US) -> None:
+    def __init__(self, layout: ElectrodeLayout, settings: BridgeSettings, window_us: int = WINDOW_US,
+                 min_interval_us: float = MIN_INTERVAL_US) -> None:
         self.layout, self.settings, self.window_us = layout, settings, window_us
+        self.min_interval_us = min_interval_us  # the gate's: ClLimits.min_interval_us (5 ms at 200 Hz)
         self._window_s = Fraction(window_us, US_PER_S)
         self.skipped: Counter = Counter()  # reason -> pulses not planned, since creation
         self._phase: Dict[str, Fraction] = {}  # electrode -> rate-code phase in [0, 1) at the end of its last tick
@@ -182,14 +185,15 @@ class PulseScheduler:
         return pulses
 
     def _masked(self, channel: int, t_abs: int) -> bool:
-        return any(abs(t_abs - f) < MIN_INTERVAL_US for f in self._feedback.get(channel, ()))
+        return any(abs(t_abs - f) < self.min_interval_us for f in self._feedback.get(channel, ()))
 
     # -- feedback frames: a burst, or one pulse ------------------------------------------------------------
     def _feedback_pulses(self, frame: Frame, start: int, burst_us: Optional[int]) -> List[Pulse]:
         active = [(i, name, rate) for i, name, rate in self._active(frame)]
         channels = [ch for _, name, _ in active for ch in self.layout.channels_of(name)]
         # all together, as early as the 200 Hz rule allows on every channel involved
-        t0 = max([start] + [self._last_pulse[ch] + MIN_INTERVAL_US for ch in channels if ch in self._last_pulse])
+        gap = self.min_interval_us
+        t0 = max([start] + [self._last_pulse[ch] + gap for ch in channels if ch in self._last_pulse])
         t0 = _ceil_to_sample(t0)
         pulses = []
         for i, name, rate in active:
@@ -226,5 +230,5 @@ class PulseScheduler:
             self.skipped[SKIP_LOST] += lost
         self._held = [(t, p) for t, p in self._held if t >= end]
         for ch, times in self._feedback.items():
-            times[:] = [t for t in times if t > start - MIN_INTERVAL_US]
+            times[:] = [t for t in times if t > start - self.min_interval_us]
         return [Pulse(p.channel, t - start, p.phase_us, p.current_uA, p.lead_us) for t, p in now]

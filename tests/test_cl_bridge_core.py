@@ -122,6 +122,18 @@ def test_a_pulse_over_the_current_limit_never_reaches_the_device():
     assert b.refused == {"|current| above 3 uA": 1} and b.delivered == 2
 
 
+def test_a_stricter_rate_limit_is_planned_for_not_refused():
+    # at 100 Hz at most, pulses 10 ms apart: a 17 Hz pulse at 58.8 ms makes the hit burst wait until 68.8 ms
+    # (8.8 ms into tick 1), and tick 1's 41 Hz pulses within 10 ms of the burst are not planned
+    from cl_bridge.safety import ClLimits
+    b = ClBridge(BridgeSettings(), LAYOUT, FakeDevice(), ClLimits(max_burst_hz=100.0))
+    b.on_frame(frame(0, s4=(17, 75, 200)), ts(0))
+    burst = b.on_frame(frame(1, FrameKind.PREDICTABLE, **{f"s{i}": (100, 75, 200) for i in range(8)}), ts(1))
+    assert min(p.at_us for p in burst.delivered) == 8_800
+    answer = b.on_frame(frame(1, s4=(41, 75, 200)), ts(1))
+    assert b.refused == {} and answer.skipped
+
+
 def test_pulses_the_device_refuses_are_counted():
     b, _ = bridge(FakeDevice(deliver_less=1))
     step = b.on_frame(frame(0, s3=(41, 75, 200)), ts(0))
