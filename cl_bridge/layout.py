@@ -30,6 +30,8 @@ REFERENCE_CHANNEL = 4
 FORBIDDEN_CHANNELS: FrozenSet[int] = GROUND_CHANNELS | {REFERENCE_CHANNEL}
 UP, DOWN = "up", "down"
 MOTOR_REGIONS: Tuple[str, ...] = (UP, DOWN)
+GROUND_MARK, REFERENCE_MARK, UNUSED_MARK = "G", "R", "."
+MOTOR_MARKS = {UP: "U", DOWN: "D"}
 DEFAULT_LAYOUT_FILE = "default_layout.json"
 _FILE_KEYS = frozenset({"electrodes", "motor", "description"})
 
@@ -106,6 +108,19 @@ class ElectrodeLayout:
 
     def channels_of(self, electrode: str) -> Tuple[int, ...]:
         return self.electrodes[electrode]
+
+    def grid(self) -> str:
+        """The 8 x 8 grid as text, row 7 at the top (what the operator should see before stimulating): each cell
+        is its electrode (s0..p7), U / D (motor "up" / "down"), G (ground), R (reference) or '.' (unused)."""
+        role = {ch: GROUND_MARK for ch in GROUND_CHANNELS}
+        role[REFERENCE_CHANNEL] = REFERENCE_MARK
+        role.update({ch: e for e, chans in self.electrodes.items() for ch in chans})
+        role.update({ch: MOTOR_MARKS[r] for r, chans in self.motor.items() for ch in chans})
+        lines = ["       " + "".join(f"  col {c}" for c in range(GRID_SIDE))]
+        for row in reversed(range(GRID_SIDE)):
+            cells = (role.get(col * GRID_SIDE + row, UNUSED_MARK) for col in range(GRID_SIDE))
+            lines.append(f"  row {row}" + "".join(f"{cell:>7}" for cell in cells))
+        return "\n".join(lines)
 
 
 def layout_from_dict(data: object) -> ElectrodeLayout:

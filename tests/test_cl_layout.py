@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from cl_bridge.layout import ElectrodeLayout, LayoutError, load_layout
+from cl_bridge.layout import ElectrodeLayout, LayoutError, layout_from_dict, load_layout
 from stim_encoder.encoding import ELECTRODES
 
 GROUND_AND_REFERENCE = (0, 4, 7, 56, 63)
@@ -117,6 +117,15 @@ def test_an_electrode_given_twice_in_the_file_is_refused(tmp_path):
         load_layout(write(tmp_path, text))
 
 
+def test_the_grid_of_a_user_layout_shows_where_it_stimulates_and_reads():
+    data = default_data()
+    data["electrodes"]["s0"], data["motor"]["up"] = [16], [20, 21]
+    grid = layout_from_dict(data).grid().splitlines()
+    assert grid[0].split() == [w for c in range(8) for w in ("col", str(c))]
+    assert grid[8].split() == ["row", "0", "G", "D", "s0", ".", "p0", ".", "D", "G"]  # s0 on ch 16 = col 2, row 0
+    assert grid[4].split()[2:] == ["R", ".", "U", "s4", "p4", ".", ".", "."]  # up: ch 20 = col 2, row 4
+
+
 def test_a_layout_may_give_an_electrode_several_channels():
     electrodes = {e: (8 * 3 + i,) if i < 8 else (8 * 4 + i - 8,) for i, e in enumerate(ELECTRODES)}
     electrodes["s0"] = (24, 16)
@@ -140,3 +149,4 @@ def test_the_grid_drawn_in_the_docs_is_the_default_layout():
     for r in rows:
         row, cells = int(r[1]), r[2:]
         assert cells == [role.get(col * 8 + row, ".") for col in range(8)], f"row {row}"
+    assert layout.grid() in text  # and the drawing the bridge prints is that one, to the character
