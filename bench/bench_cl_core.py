@@ -5,7 +5,8 @@
 The frames of a played session (the real game and encoder, a paddle that follows the ball half the time, so
 there are hits and misses) are fed to ClBridge with a null device (stimulate counts, read returns zeros), so
 the figure is plan + gate + decode only. Reported per frame kind: frames, pulses per frame, and the median over
-repeats of the mean time per frame in microseconds.
+repeats of the mean CPU time per frame in microseconds (thread CPU time, so that other processes on a busy
+machine inflate it less than wall time).
 """
 from __future__ import annotations
 
@@ -60,9 +61,9 @@ def main() -> None:
         bridge = ClBridge(BridgeSettings(), load_layout(), NullDevice())
         spent = {k: 0.0 for k in FrameKind}
         for f in frames:
-            t = time.perf_counter()
+            t = time.thread_time()
             step = bridge.on_frame(f, f.tick * WINDOW)
-            spent[f.kind] += time.perf_counter() - t
+            spent[f.kind] += time.thread_time() - t
             if repeat == 0:
                 pulses[f.kind] += len(step.delivered)
         for k in FrameKind:
@@ -71,11 +72,11 @@ def main() -> None:
                 per_kind[k].append(spent[k] / n * 1e6)
         assert not bridge.refused, bridge.refused
     print(f"{len(frames)} frames of a {TICKS}-tick session, median of {REPEATS} repeats")
-    print(f"{'kind':<14}{'frames':>8}{'pulses/frame':>14}{'us/frame':>10}")
+    print(f"{'kind':<14}{'frames':>8}{'pulses/frame':>14}{'CPU us/frame':>14}")
     for k in FrameKind:
         n = sum(1 for f in frames if f.kind == k)
         if n:
-            print(f"{k.value:<14}{n:>8}{pulses[k] / n:>14.1f}{statistics.median(per_kind[k]):>10.1f}")
+            print(f"{k.value:<14}{n:>8}{pulses[k] / n:>14.1f}{statistics.median(per_kind[k]):>14.1f}")
 
 
 if __name__ == "__main__":
