@@ -2,7 +2,8 @@
 
 The CL1 has 64 channels on an 8 x 8 grid, channel = column * 8 + row (CL_SDK.md, "API a bridge needs").
 Channels 0, 7, 56 and 63 are ground and 4 is the reference: the SDK silently drops stimulation of ground
-channels and does not guard the reference at all, so a layout that names any of them is refused outright.
+channels, and its set of non-stimulable channels leaves out the reference, so a layout that names any of
+them is refused outright.
 
 A layout maps every rig electrode (s0..s7 sensory, p0..p7 proprioceptive: stim_encoder.encoding.ELECTRODES) to
 one or more channels (a pulse for the electrode is given on each of them) and each motor region ("up", "down")
