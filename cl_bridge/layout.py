@@ -2,7 +2,8 @@
 
 The CL1 has 64 channels on an 8 x 8 grid, channel = column * 8 + row (CL_SDK.md, "API a bridge needs").
 Channels 0, 7, 56 and 63 are ground and 4 is the reference: the SDK silently drops stimulation of ground
-channels and does not guard the reference at all, so a layout that names any of them is refused outright.
+channels, and its set of non-stimulable channels leaves out the reference, so a layout that names any of
+them is refused outright.
 
 A layout maps every rig electrode (s0..s7 sensory, p0..p7 proprioceptive: stim_encoder.encoding.ELECTRODES) to
 one or more channels (a pulse for the electrode is given on each of them) and each motor region ("up", "down")
@@ -30,6 +31,8 @@ REFERENCE_CHANNEL = 4
 FORBIDDEN_CHANNELS: FrozenSet[int] = GROUND_CHANNELS | {REFERENCE_CHANNEL}
 UP, DOWN = "up", "down"
 MOTOR_REGIONS: Tuple[str, ...] = (UP, DOWN)
+GROUND_MARK, REFERENCE_MARK, UNUSED_MARK = "G", "R", "."
+MOTOR_MARKS = {UP: "U", DOWN: "D"}
 DEFAULT_LAYOUT_FILE = "default_layout.json"
 _FILE_KEYS = frozenset({"electrodes", "motor", "description"})
 
@@ -107,6 +110,19 @@ class ElectrodeLayout:
     def channels_of(self, electrode: str) -> Tuple[int, ...]:
         return self.electrodes[electrode]
 
+    def grid(self) -> str:
+        """The 8 x 8 grid as text, row 7 at the top (what the operator should see before stimulating): each cell
+        is its electrode (s0..p7), U / D (motor "up" / "down"), G (ground), R (reference) or '.' (unused)."""
+        role = {ch: GROUND_MARK for ch in GROUND_CHANNELS}
+        role[REFERENCE_CHANNEL] = REFERENCE_MARK
+        role.update({ch: e for e, chans in self.electrodes.items() for ch in chans})
+        role.update({ch: MOTOR_MARKS[r] for r, chans in self.motor.items() for ch in chans})
+        lines = ["       " + "".join(f"  col {c}" for c in range(GRID_SIDE))]
+        for row in reversed(range(GRID_SIDE)):
+            cells = (role.get(col * GRID_SIDE + row, UNUSED_MARK) for col in range(GRID_SIDE))
+            lines.append(f"  row {row}" + "".join(f"{cell:>7}" for cell in cells))
+        return "\n".join(lines)
+
 
 def layout_from_dict(data: object) -> ElectrodeLayout:
     if not isinstance(data, Mapping):
@@ -132,11 +148,25 @@ def load_layout(path: Union[str, Path, None] = None) -> ElectrodeLayout:
         text = source.read_text(encoding="utf-8")
     except OSError as e:
         raise LayoutError(f"{label}: cannot be read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise LayoutError(f"{label}: not UTF-8 text") from None
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_no_repeated_keys)
     except json.JSONDecodeError as e:
         raise LayoutError(f"{label}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    except LayoutError as e:
+        raise LayoutError(f"{label}: {e}") from None
     try:
         return layout_from_dict(data)
     except LayoutError as e:
         raise LayoutError(f"{label}: {e}") from None
+
+
+def _no_repeated_keys(pairs):
+    """json's object hook: a key given twice (say "s0" edited in two places) is an error, not a silent last-wins."""
+    seen = {}
+    for key, value in pairs:
+        if key in seen:
+            raise LayoutError(f"key {key!r} is given twice")
+        seen[key] = value
+    return seen

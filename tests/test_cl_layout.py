@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from cl_bridge.layout import ElectrodeLayout, LayoutError, load_layout
+from cl_bridge.layout import ElectrodeLayout, LayoutError, layout_from_dict, load_layout
 from stim_encoder.encoding import ELECTRODES
 
 GROUND_AND_REFERENCE = (0, 4, 7, 56, 63)
@@ -105,6 +105,25 @@ def test_missing_file_and_bad_json_are_one_line_errors(tmp_path):
         load_layout(write(tmp_path, "{electrodes"))
     with pytest.raises(LayoutError, match="must be a JSON object"):
         load_layout(write(tmp_path, "[1, 2]"))
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(b"\xff\xfe\x00{")
+    with pytest.raises(LayoutError, match="binary.json: not UTF-8 text"):
+        load_layout(binary)
+
+
+def test_an_electrode_given_twice_in_the_file_is_refused(tmp_path):
+    text = json.dumps(default_data()).replace('"s1": [25]', '"s1": [25], "s1": [40]')
+    with pytest.raises(LayoutError, match="layout.json: key 's1' is given twice"):
+        load_layout(write(tmp_path, text))
+
+
+def test_the_grid_of_a_user_layout_shows_where_it_stimulates_and_reads():
+    data = default_data()
+    data["electrodes"]["s0"], data["motor"]["up"] = [16], [20, 21]
+    grid = layout_from_dict(data).grid().splitlines()
+    assert grid[0].split() == [w for c in range(8) for w in ("col", str(c))]
+    assert grid[8].split() == ["row", "0", "G", "D", "s0", ".", "p0", ".", "D", "G"]  # s0 on ch 16 = col 2, row 0
+    assert grid[4].split()[2:] == ["R", ".", "U", "s4", "p4", ".", ".", "."]  # up: ch 20 = col 2, row 4
 
 
 def test_a_layout_may_give_an_electrode_several_channels():
@@ -130,3 +149,4 @@ def test_the_grid_drawn_in_the_docs_is_the_default_layout():
     for r in rows:
         row, cells = int(r[1]), r[2:]
         assert cells == [role.get(col * 8 + row, ".") for col in range(8)], f"row {row}"
+    assert layout.grid() in text  # and the drawing the bridge prints is that one, to the character
