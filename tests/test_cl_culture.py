@@ -290,3 +290,45 @@ def test_cheap_enough_for_accelerated_sessions():
     drive(1, schedule, end)
     assert time.process_time() - t < 3.0  # ~0.4 s here; generous for a shared machine
     assert STEP_FRAMES == 25
+
+
+# ---------------------------------------------------------------------------------------- whole sessions
+def _direct_session(seed, minutes, **params):
+    """The rig's game and encoder (built as rig/loop.py builds them) with the bridge on the direct culture."""
+    from pong_game_node.game import Action
+    from rig.loop import SessionConfig
+    from rig_interfaces.config import build_encoder, build_game
+    from rig_interfaces.contract import CMD_THRESHOLD
+
+    cfg = SessionConfig(seed=seed, agent="random", episodes=None, minutes=minutes)
+    layout = load_layout(None)
+    game, encoder = build_game(cfg), build_encoder(cfg)
+    device = DirectCultureDevice(Culture(CultureLayout.of(layout), 100 + seed, CultureParams(**params)))
+    bridge = ClBridge(BridgeSettings(source="culture"), layout, device)
+    state = game.state
+    while True:
+        action = Action.STAY
+        for frame in encoder.encode(state):
+            motor = bridge.on_frame(frame, device.window_start(frame.tick)).motor
+            if motor is not None:
+                action = Action.UP if motor > CMD_THRESHOLD else Action.DOWN if motor < -CMD_THRESHOLD else Action.STAY
+        if cfg.length.over(game):
+            break
+        state = game.step(action)
+    return game.state.total_hits / (len(game.episodes) + 1)
+
+
+def _random_session(seed, minutes):
+    from rig.loop import SessionConfig, run_session
+
+    result = run_session(SessionConfig(seed=seed, agent="random", episodes=None, minutes=minutes))
+    return sum(e.hits for e in result.episodes) / (len(result.episodes) + 1)
+
+
+def test_the_culture_plays_above_the_random_agent_and_not_without_its_projection():
+    seeds, minutes = range(3), 1.5  # here: culture 3.0, flat 0.49, random 0.56 hits per serve
+    culture = np.mean([_direct_session(s, minutes) for s in seeds])
+    flat = np.mean([_direct_session(s, minutes, topography=0.0) for s in seeds])
+    rand = np.mean([_random_session(s, minutes) for s in seeds])
+    assert culture > 2 * rand + 0.5, (culture, rand)
+    assert flat < culture / 2, (flat, culture)
