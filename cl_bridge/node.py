@@ -14,6 +14,8 @@ The per-frame work is the pure core cl_bridge.bridge.ClBridge; this file only wi
 """
 from __future__ import annotations
 
+import math
+
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
 
@@ -36,6 +38,12 @@ class ClBridgeNode(LifecycleNode):
         self.layout = load_layout(self.settings.layout or None)
         self.realtime = self.declare_parameter("mode", "lockstep").value == "realtime"
         self.sim_clock = c.SimClock(self.cfg.tick_s)
+        # the furthest a frame may lie ahead of the last one: the longest silence of a session (the wait after a
+        # miss) and a second. A forged frame further ahead would make the device read (generate) that whole
+        # gap and push every later frame into the past.
+        wait_s = self.cfg.stimulation.miss_wait_s(self.cfg.condition)
+        self.max_ticks_ahead = int(math.ceil((wait_s + 1.0) / self.cfg.tick_s))
+        self.last_tick = 0
         self.finished = Future()  # never completes: the orchestrator stops this node
         self.bad_input, self.refused_pulses = {}, {}
         self.device, self.bridge, self.active = None, None, False
@@ -118,16 +126,25 @@ class ClBridgeNode(LifecycleNode):
         except c.MalformedMessage as exc:
             counted_warning(self, self.bad_input, "malformed_frames", f"ignored stimulation frame: {exc}")
             return
+        if frame.tick > self.last_tick + self.max_ticks_ahead:
+            counted_warning(self, self.bad_input, "frames_too_far_ahead",
+                            f"ignored a frame for tick {frame.tick}: the last was {self.last_tick}")
+            return
         reason = self.cfg.envelope.violation(frame)
         if reason is not None:  # the rig's own envelope first, then every pulse against the CL limits
             counted_warning(self, self.bad_input, "refused_frames", f"refused a stimulation frame: {reason}")
             return
-        if self.realtime:  # the device's clock runs on its own: the next window it can still stimulate in, and
-            # the latest complete one to decode (the response to the frames before: no answer waits 60 ms)
-            step = self.bridge.on_frame(frame, self.device.next_window_start(),
-                                        read_ts=self.device.latest_window_start())
-        else:  # LOCKSTEP on the simulator's accelerated time: tick k's window is origin + k * 1500 frames
-            step = self.bridge.on_frame(frame, self.device.window_start(frame.tick))
+        try:
+            if self.realtime:  # the device's clock runs on its own: the next window it can still stimulate in,
+                # and the latest complete one to decode (the response to the frames before: no answer waits 60 ms)
+                step = self.bridge.on_frame(frame, self.device.next_window_start(),
+                                            read_ts=self.device.latest_window_start())
+            else:  # LOCKSTEP on the simulator's accelerated time: tick k's window is origin + k * 1500 frames
+                step = self.bridge.on_frame(frame, self.device.window_start(frame.tick))
+        except ValueError as exc:  # a tick gone back, a second sensory frame of one tick: nothing is delivered
+            counted_warning(self, self.bad_input, "unplayable_frames", f"ignored stimulation frame: {exc}")
+            return
+        self.last_tick = max(self.last_tick, frame.tick)
         self._publish(step, frame.kind, msg.header.stamp)
 
     def _publish(self, step, kind: FrameKind, stamp) -> None:
@@ -144,7 +161,11 @@ class ClBridgeNode(LifecycleNode):
 
     def close(self) -> None:
         if self.device is not None:
-            self.trigger_shutdown()
+            try:
+                self.trigger_shutdown()
+            except Exception:  # after SIGINT the context is gone and the transition cannot be announced: the
+                # device is stopped and closed all the same, which is what shutdown is for
+                self.on_shutdown(None)
         # refused pulses are reported with the node's bad input; the orchestrator does not count them as
         # contamination (a gain that maps the rig's own frames over 3 uA is a configuration, not an attack)
         bad = dict(self.bad_input, **{f"refused_pulses:{r}": n for r, n in self.refused_pulses.items()})

@@ -109,3 +109,41 @@ def _parent_chain_has(pid: int, ancestor: int) -> bool:
         except OSError:
             return False
     return False
+
+
+def test_hostile_frames_never_crash_the_bridge_nor_pass_as_clean(tmp_path, cl_ok):
+    """Malformed, garbage, far-over-the-envelope and forged frames (ticks far ahead, in the past, extra hit
+    bursts): the bridge lives, refuses and counts them, and the session is CONTAMINATED."""
+    from rig.session import exit_code, run_graph_session
+    from rig_interfaces.config import SessionConfig
+    from rig_interfaces.dds import lease_domain, loopback_env
+
+    rogue = {}
+
+    def on_started(pids):
+        rogue["proc"] = subprocess.Popen([sys.executable, str(ROOT / "tests" / "rogue_publisher.py"),
+                                          "flood,garbage,loud-frames,forged-frames"], env=rogue["env"], cwd=ROOT,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    with lease_domain() as lease:
+        domain = lease.domain_id
+        rogue["env"] = dict(os.environ, **loopback_env(domain), PYTHONPATH=str(ROOT))
+    cfg = SessionConfig(agent="cl", agent_params={"source": "culture"}, seed=2, episodes=None, minutes=0.4)
+    try:
+        report = run_graph_session(cfg, tmp_path, progress=False, domain_id=domain, on_started=on_started,
+                                   lockstep_timeout_s=60)
+    finally:
+        proc = rogue.get("proc")
+        alive = proc is not None and proc.poll() is None
+        if proc is not None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=10)
+    assert alive, "the rogue died, so the attack never happened"
+    logs = "".join(p.read_text() for p in (tmp_path / "logs").glob("*.log"))
+    assert "Traceback" not in logs
+    assert all(code == 0 for code in report["exit_codes"].values()), report["exit_codes"]
+    assert report["verdict"] == "CONTAMINATED" and exit_code(report) == 3
+    bridge = report["bad_input"]["agent"]
+    assert bridge["malformed_frames"] > 0 and bridge["refused_frames"] > 0  # the flood, the loud frames
+    assert bridge["frames_too_far_ahead"] > 0 and bridge["unplayable_frames"] > 0  # the forged ticks
+    assert report["message_counts"]["/paddle/cmd"] > 100  # and it kept playing
