@@ -80,7 +80,7 @@ class ClBridge:
         """read_ts: where the decoded window starts, if not at the stimulated one (REALTIME: the latest complete
         window, so that no answer waits for the window to pass)."""
         skipped_before = Counter(self.scheduler.skipped)
-        planned = self.scheduler.plan(frame)
+        planned = self.scheduler.plan(frame, window_start_ts * SAMPLE_US)  # on the device's clock, in us
         admitted, refused = self.gate.admit(planned, window_start_ts * SAMPLE_US)
         delivered = self.device.stimulate(admitted, window_start_ts) if admitted else 0
         given = admitted

@@ -99,21 +99,24 @@ class PulseScheduler:
                  min_interval_us: float = MIN_INTERVAL_US) -> None:
         self.layout, self.settings, self.window_us = layout, settings, window_us
         self.min_interval_us = min_interval_us  # the gate's: ClLimits.min_interval_us (5 ms at 200 Hz)
-        self._window_s = Fraction(window_us, US_PER_S)
         self.skipped: Counter = Counter()  # reason -> pulses not planned, since creation
         self._phase: Dict[str, Fraction] = {}  # electrode -> rate-code phase in [0, 1) at the end of its last tick
         self._phase_tick: Dict[str, int] = {}  # electrode -> the last tick its rate code ran
+        self._until: Dict[str, int] = {}  # electrode -> absolute time (us) its rate code was planned up to
         self._last_pulse: Dict[int, int] = {}  # channel -> absolute time (us) of its latest planned pulse
         self._feedback: Dict[int, List[int]] = {}  # channel -> absolute times (us) of recent feedback pulses
         self._held: List[Tuple[int, Pulse]] = []  # (absolute time us, pulse) of burst pulses for later windows
+        self._held_tick = 0  # the tick of the frame whose burst they are
         self._tick: Optional[int] = None
         self._answered: Optional[int] = None  # the last tick with a sensory or none frame
 
-    def plan(self, frame: Frame) -> List[Pulse]:
+    def plan(self, frame: Frame, window_start_us: Optional[int] = None) -> List[Pulse]:
+        """The pulses of `frame` for the window starting at `window_start_us` (absolute us on the device's
+        clock; by default tick x window_us, as in LOCKSTEP), with at_us from that start."""
         kind = FrameKind(frame.kind)
         tick = self._check_order(frame.tick, kind)
-        start = tick * self.window_us
-        pulses = self._release_held(start)
+        start = tick * self.window_us if window_start_us is None else int(window_start_us)
+        pulses = self._release_held(tick, start)
         if kind == FrameKind.SENSORY:
             pulses += self._rate_code(frame, tick, start)
         elif kind == FrameKind.PREDICTABLE:
@@ -160,28 +163,36 @@ class PulseScheduler:
 
     # -- sensory frames: the rate code ---------------------------------------------------------------------
     def _rate_code(self, frame: Frame, tick: int, start: int) -> List[Pulse]:
-        pulses = []
+        """Each electrode's train runs on from where its last window ended (`_until`). In LOCKSTEP that is where
+        this window starts. In REALTIME the device picks the windows: where one overlaps the last, the train goes
+        on from the last one's end (no pulse twice, no interval shortened); after a gap it resumes at this
+        window's start with the phase it had (the gap lengthens one interval; no pulse is lost or squeezed)."""
+        pulses, end = [], start + self.window_us
         for i, name, rate in self._active(frame):
             carried = self._phase_tick.get(name) == tick - 1
             phase = self._phase.get(name, Fraction(0)) if carried else Fraction(0)
+            t_from = max(self._until.get(name, start), start) if carried else start  # where this stretch starts
+            self._phase_tick[name] = tick
+            if t_from >= end:  # this window is already covered
+                continue
             r = Fraction(rate)
             shape = self._shape(frame, i)
-            # pulse n of this window fires where phase + r t = n, for n = ceil(phase), ceil(phase) + 1, ...
+            # pulse n fires where phase + r (t - t_from) = n, for n = ceil(phase), ceil(phase) + 1, ...
             n = math.ceil(phase)
             while True:
-                t = (n - phase) / r * US_PER_S
-                if t >= self.window_us:
+                t = t_from + (n - phase) / r * US_PER_S
+                if t >= end:
                     break
+                n += 1
                 if shape is not None:
                     for ch in self.layout.channels_of(name):
-                        t_abs = start + _floor_to_sample(t)
+                        t_abs = start + _floor_to_sample(t - start)
                         if self._masked(ch, t_abs):
                             self.skipped[SKIP_MASKED] += 1
                         else:
                             pulses.append(self._pulse(ch, t_abs, start, shape))
-                n += 1
-            end = phase + r * self._window_s
-            self._phase[name], self._phase_tick[name] = end - math.floor(end), tick
+            phase_end = phase + r * Fraction(end - t_from, US_PER_S)
+            self._phase[name], self._until[name] = phase_end - math.floor(phase_end), end
         return pulses
 
     def _masked(self, channel: int, t_abs: int) -> bool:
@@ -211,6 +222,7 @@ class PulseScheduler:
                         pulses.append(pulse)
                     else:
                         self._held.append((t_abs, pulse))
+                        self._held_tick = self._tick
         return pulses
 
     def drop_held(self) -> int:
@@ -221,14 +233,29 @@ class PulseScheduler:
         self._held = []
         return dropped
 
-    def _release_held(self, start: int) -> List[Pulse]:
-        """Held burst pulses that fall in the window starting at `start`; those of earlier windows are lost."""
+    def _release_held(self, tick: int, start: int) -> List[Pulse]:
+        """Held burst pulses that fall in the window starting at `start`. They belong to the tick after the
+        burst's: if that tick never came they are lost (counted). In REALTIME a window may start after the next
+        held pulse was due: the rest of the burst then comes that much later, its spacing kept."""
+        if self._held and tick > self._held_tick + 1:
+            self.skipped[SKIP_LOST] += len(self._held)
+            self._held = []
+        late = start - min(t for t, _ in self._held) if self._held else 0
+        if late > 0:
+            self._delay_held(late)
         end = start + self.window_us
-        now = [(t, p) for t, p in self._held if start <= t < end]
-        lost = sum(1 for t, _ in self._held if t < start)
-        if lost:
-            self.skipped[SKIP_LOST] += lost
+        now = [(t, p) for t, p in self._held if t < end]
         self._held = [(t, p) for t, p in self._held if t >= end]
         for ch, times in self._feedback.items():
             times[:] = [t for t in times if t > start - self.min_interval_us]
         return [Pulse(p.channel, t - start, p.phase_us, p.current_uA, p.lead_us) for t, p in now]
+
+    def _delay_held(self, late: int) -> None:
+        """Move every held pulse `late` us later, with the times sensory pulses yield to and wait for."""
+        for t, p in self._held:
+            times = self._feedback.get(p.channel, [])
+            if t in times:
+                times.remove(t)
+            times.append(t + late)
+            self._last_pulse[p.channel] = max(self._last_pulse.get(p.channel, t + late), t + late)
+        self._held = [(t + late, p) for t, p in self._held]

@@ -111,6 +111,31 @@ def test_after_a_stop_the_rest_of_a_hit_burst_is_not_given():
     assert b.stop() == 0
 
 
+def test_a_played_session_on_jittered_realtime_windows_has_no_refusal_and_loses_nothing():
+    """REALTIME: each frame goes to the window the device offers, its processing time +- 3 ms around the tick
+    and a few frames later for a second frame of one tick (seeded). Overlaps and gaps between windows must
+    not make the bridge plan pulses the gate refuses, nor drop the rest of a hit burst."""
+    from pong_game_node.game import Action, PongGame
+    from stim_encoder.encoding import StimEncoder
+
+    rng = np.random.default_rng(0)
+    game, encoder = PongGame(), StimEncoder()
+    state = game.reset(seed=1)
+    encoder.reset(seed=2)
+    b, _ = bridge()
+    bursts = 0
+    for _ in range(3000):
+        now = T0 + state.tick * WINDOW + int(rng.integers(-75, 76))  # +- 75 frames = +- 3 ms
+        for f in encoder.encode(state):
+            now += int(rng.integers(0, 5))
+            b.on_frame(f, now)
+            bursts += f.kind == FrameKind.PREDICTABLE
+        chase = Action.UP if state.ball_y > state.paddle_y else Action.DOWN
+        state = game.step(chase if (state.tick // 200) % 2 else Action.STAY)
+    assert bursts >= 3 and b.refused == {}
+    assert set(b.scheduler.skipped) <= {"sensory pulse within 5 ms of a feedback pulse on its channel"}
+
+
 # -- refusals -----------------------------------------------------------------------------------------------
 def test_a_pulse_over_the_current_limit_never_reaches_the_device():
     # 250 mV is above the rig's envelope, but a foreign frame could carry it: 250 x 0.015 = 3.75 uA
@@ -235,7 +260,8 @@ def test_settings_that_are_accepted():
 # -- hostile frames: nothing over a limit reaches the device ---------------------------------------------------
 hostile = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, 3.01 / 0.015, 1e9]))
 hostile_channels = st.dictionaries(st.sampled_from(ELECTRODES), st.tuples(hostile, hostile, hostile), max_size=16)
-hostile_ticks = st.lists(st.tuples(st.integers(0, 2), st.sampled_from(list(FrameKind)), hostile_channels),
+hostile_ticks = st.lists(st.tuples(st.integers(0, 2), st.sampled_from(list(FrameKind)), hostile_channels,
+                                   st.integers(-75, 75)),  # the window's offset (REALTIME), in CL frames
                          max_size=30)
 
 
@@ -262,11 +288,11 @@ class SpyDevice(FakeDevice):
 @given(hostile_ticks)
 def test_no_frame_can_make_the_bridge_give_a_pulse_over_a_limit(ticks):
     b, tick, answered = ClBridge(BridgeSettings(ua_per_mv=0.02), LAYOUT, SpyDevice()), 0, None
-    for gap, kind, channels in ticks:
+    for gap, kind, channels, jitter in ticks:
         tick += gap
         if kind in (FrameKind.SENSORY, FrameKind.NONE):
             if answered == tick:
                 continue  # a tick is answered once (a second answer is a ValueError: tested in test_cl_pulses)
             answered = tick
-        step = b.on_frame(Frame.from_channels(tick, kind, channels), ts(tick))
+        step = b.on_frame(Frame.from_channels(tick, kind, channels), ts(tick) + jitter)
         assert (step.motor is None) == (kind not in (FrameKind.SENSORY, FrameKind.NONE))

@@ -253,19 +253,23 @@ channel_values = st.tuples(st.one_of(st.just(0.0), st.floats(0.5, 100.0)), st.fl
 frame_channels = st.dictionaries(st.sampled_from(ELECTRODES), channel_values, max_size=8)
 tick_frames = st.tuples(st.integers(1, 3),  # ticks to the next one
                         st.sampled_from([None, FrameKind.PREDICTABLE, FrameKind.UNPREDICTABLE]), frame_channels,
-                        st.sampled_from([None, FrameKind.SENSORY, FrameKind.NONE]), frame_channels)
+                        st.sampled_from([None, FrameKind.SENSORY, FrameKind.NONE]), frame_channels,
+                        st.integers(-75, 75), st.integers(0, 5))  # REALTIME: the window's offset, in 40 us frames
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(tick_frames, min_size=1, max_size=25))
-def test_frames_inside_the_envelope_give_pulses_the_gate_admits(ticks):
+@given(st.lists(tick_frames, min_size=1, max_size=25), st.booleans())
+def test_frames_inside_the_envelope_give_pulses_the_gate_admits(ticks, realtime):
+    """In LOCKSTEP windows (tick x 60 ms) and in REALTIME ones (the tick's +- 3 ms, a second frame of the tick
+    a little later), whatever the frames inside the rig's envelope, the gate has nothing to refuse."""
     sched, gate, tick = scheduler(), PulseGate(ClLimits(), LAYOUT.stimulable_channels), 0
-    for gap, feedback, fb_channels, answer, channels in ticks:
+    for gap, feedback, fb_channels, answer, channels, jitter, later in ticks:
         tick += gap
         frames = [Frame.from_channels(tick, k, ch) for k, ch in ((feedback, fb_channels), (answer, channels)) if k]
-        for f in frames:
-            pulses = sched.plan(f)
-            assert gate.admit(pulses, tick * 60_000) == (pulses, {})
+        for n, f in enumerate(frames):
+            start = tick * 60_000 + (40 * (jitter + n * later) if realtime else 0)
+            pulses = sched.plan(f, start)
+            assert gate.admit(pulses, start) == (pulses, {})
 
 
 def test_a_numpy_tick_is_a_tick():
@@ -273,3 +277,36 @@ def test_a_numpy_tick_is_a_tick():
     assert scheduler().plan(frame(np.int64(4), s0=(4, 75, 200))) == [Pulse(24, 0, 200, 1.125, 80)]
     with pytest.raises(ValueError, match="tick must be an integer >= 0"):
         scheduler().plan(frame(-1, s0=(4, 75, 200)))
+
+
+# -- windows the device picks (REALTIME): overlaps and gaps ---------------------------------------------------
+def test_a_window_that_overlaps_the_last_continues_the_train_without_shortening_it():
+    # 20 Hz: 0 and 50 ms in window 0 (planned up to 60 ms, phase 0.2 there); tick 1's window starts 3 ms early,
+    # at 57 ms: the next pulse is 0.8 / 20 Hz = 40 ms after 60 ms, at 100 ms = 43 ms into that window
+    sched = scheduler()
+    assert [p.at_us for p in sched.plan(frame(0, p3=(20, 75, 200)), 0)] == [0, 50_000]
+    assert [p.at_us for p in sched.plan(frame(1, p3=(20, 75, 200)), 57_000)] == [43_000]
+
+
+def test_after_a_gap_the_train_resumes_with_its_phase():
+    # tick 1's window starts 4 ms late, at 64 ms: the train resumes there with phase 0.2, next pulse 40 ms on
+    sched = scheduler()
+    sched.plan(frame(0, p3=(20, 75, 200)), 0)
+    assert [p.at_us for p in sched.plan(frame(1, p3=(20, 75, 200)), 64_000)] == [40_000]  # 54 ms after 50 ms
+
+
+def test_a_window_already_covered_plans_no_second_pulse():
+    sched = scheduler()
+    sched.plan(frame(0, s2=(41, 75, 200)), 0)  # 0, 24 360, 48 760 us; planned up to 60 ms
+    assert sched.plan(frame(1, s2=(41, 75, 200)), 0) == []  # the same window again: nothing new
+    # and the train then goes on from 60 ms: phase 0.46 -> next at 60 000 + 0.54 / 41 s = 73 170.7 us
+    assert [p.at_us for p in sched.plan(frame(2, s2=(41, 75, 200)), 60_000)] == [13_160, 37_560]
+
+
+def test_the_rest_of_a_burst_comes_late_after_a_gap_with_its_spacing():
+    # burst from 0 in window 0; the next window starts 3 ms after the 7th pulse was due (60 ms): 63, 73, 83, 93 ms
+    sched = scheduler()
+    sched.plan(hit_frame(0), 0)
+    rest = sched.plan(Frame.empty(1), 63_000)
+    assert sorted({p.at_us for p in rest}) == [0, 10_000, 20_000, 30_000] and len(rest) == 32
+    assert sched.skipped == {}
