@@ -45,7 +45,7 @@ class ClBridgeNode(LifecycleNode):
         self.max_ticks_ahead = int(math.ceil((wait_s + 1.0) / self.cfg.tick_s))
         self.last_tick = 0
         self.finished = Future()  # never completes: the orchestrator stops this node
-        self.bad_input, self.refused_pulses = {}, {}
+        self.bad_input, self.refused_pulses, self.skipped_pulses = {}, {}, {}
         self.device, self.bridge, self.active = None, None, False
         self.cmd_pub = self.spikes_pub = self.stim_pub = None
         if self.declare_parameter("autostart", True).value:
@@ -148,9 +148,11 @@ class ClBridgeNode(LifecycleNode):
         self._publish(step, frame.kind, msg.header.stamp)
 
     def _publish(self, step, kind: FrameKind, stamp) -> None:
-        for reason, n in list(step.refused.items()) + list(step.skipped.items()):
+        for reason, n in step.refused.items():
             self.refused_pulses[reason] = self.refused_pulses.get(reason, 0) + n
             self.get_logger().warning(f"refused {n} pulse(s) before the SDK: {reason}", throttle_duration_sec=5)
+        for reason, n in step.skipped.items():  # not planned by design (e.g. sensory pulses inside a hit burst)
+            self.skipped_pulses[reason] = self.skipped_pulses.get(reason, 0) + n
         if step.delivered:
             self.stim_pub.publish(c.stim_to_msg([c.DeliveredPulse(p.channel, p.at_us, p.phase_us, p.current_uA)
                                                  for p in step.delivered], kind, stamp))
@@ -171,7 +173,8 @@ class ClBridgeNode(LifecycleNode):
         bad = dict(self.bad_input, **{f"refused_pulses:{r}": n for r, n in self.refused_pulses.items()})
         self.status.send(Status.DONE, bad_input=bad)
         drain([p for p in (self.cmd_pub, self.spikes_pub, self.stim_pub) if p is not None])
-        self.get_logger().info(f"cl_bridge done; bad input {self.bad_input}; refused pulses {self.refused_pulses}")
+        self.get_logger().info(f"cl_bridge done; bad input {self.bad_input}; refused pulses {self.refused_pulses}; "
+                               f"pulses not planned by design {self.skipped_pulses}")
 
 
 def main(args=None) -> int:

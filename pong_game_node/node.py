@@ -36,7 +36,7 @@ class PongGameNode(Node):
         self.state_pub = self.create_publisher(c.import_type(c.STATE_TOPIC), c.STATE_TOPIC, qos)
         self.event_pub = self.create_publisher(c.import_type(c.EVENT_TOPIC), c.EVENT_TOPIC, qos)
         self.clock_pub = self.create_publisher(c.import_type(c.CLOCK_TOPIC), c.CLOCK_TOPIC, qos)
-        self.create_subscription(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, self.on_cmd, qos)
+        self.cmd_sub = self.create_subscription(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, self.on_cmd, qos)
         self.status = status_pipe(self, self.cfg)
         self._ready_since = None
         self._episodes_reported = 0
@@ -67,7 +67,10 @@ class PongGameNode(Node):
             sets = [self._nodes(self.get_subscriptions_info_by_topic(t)) for t in ends.subscribes]
             sets += [self._nodes(self.get_publishers_info_by_topic(t)) for t in ends.publishes]
             return set.intersection(*sets)
-        return all(filling(role) for role in c.ROLE_ENDPOINTS) and self.state_pub.get_subscription_count() >= 2
+        # seen in the graph is not yet matched: the first answer would be lost (and wait out a lockstep timeout) if
+        # this node's own endpoints were not matched with the encoder and recorder, and with the agent, too
+        return (all(filling(role) for role in c.ROLE_ENDPOINTS) and self.state_pub.get_subscription_count() >= 2
+                and self.cmd_sub.get_publisher_count() >= 1)
 
     @staticmethod
     def _nodes(infos):

@@ -127,7 +127,7 @@ def test_hostile_frames_never_crash_the_bridge_nor_pass_as_clean(tmp_path, cl_ok
 
     with lease_domain() as lease:
         domain = lease.domain_id
-        rogue["env"] = dict(os.environ, **loopback_env(domain), PYTHONPATH=str(ROOT))
+        rogue["env"] = dict(loopback_env(domain), PYTHONPATH=str(ROOT))
     cfg = SessionConfig(agent="cl", agent_params={"source": "culture"}, seed=2, episodes=None, minutes=0.4)
     try:
         report = run_graph_session(cfg, tmp_path, progress=False, domain_id=domain, on_started=on_started,
