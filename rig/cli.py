@@ -89,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
                           "late commands count as stay")
+    run.add_argument("--scheduling", choices=("realtime", "normal"), default="realtime",
+                     help="REALTIME only: 'realtime' (default) runs the game, encoder and agent under SCHED_FIFO where "
+                          "the system permits it (a one-line note in the logs and metrics.json where not) and the "
+                          "recorder at nice 19; 'normal' leaves every node at the default scheduling")
     run.add_argument("--lockstep-timeout", type=positive_float, default=10.0, metavar="S",
                      help="LOCKSTEP: wall seconds to wait for a command before the paddle stays (default 10)")
     run.add_argument("--in-process", action="store_true",
@@ -192,6 +196,7 @@ def cmd_run(args) -> int:
             report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
                                        progress=False if args.no_progress else None, domain_id=args.domain_id,
                                        lockstep_timeout_s=args.lockstep_timeout, strict=args.strict,
+                                       scheduling=args.scheduling,
                                        startup_timeout_s=args.startup_timeout or (
                                            120.0 if args.agent == EXTERNAL_AGENT else 30.0))
     except DomainBusy as exc:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from rig_interfaces import contract as c
+from rig_interfaces import scheduling as sched
 from rig_interfaces.config import EXTERNAL_AGENT, SessionConfig, to_parameters
 from rig_interfaces.dds import PROFILE, lease_domain, loopback_env, remove_dead_segments, shared_memory_segments
 from rig_interfaces.status import PARENT_ENV, Status, StatusError, parse_status
@@ -47,6 +48,7 @@ class GraphResult:
     bad_status_lines: int = 0
     foreign: List[str] = field(default_factory=list)  # "publisher on topic", as the recorder saw them
     bad_input: Dict[str, Dict[str, int]] = field(default_factory=dict)  # node -> reason -> refused inputs
+    scheduling: Dict[str, dict] = field(default_factory=dict)  # node -> requested policy, what its threads got
 
     @property
     def contaminated(self) -> bool:
@@ -164,13 +166,32 @@ def _on_terminate(signum, frame):
     raise Terminated(signal.Signals(signum).name)
 
 
+SCHEDULINGS = ("realtime", "normal")
+
+
+def scheduling_requests(mode: str, scheduling: str) -> Dict[str, str]:
+    """RIG_SCHEDULING per node (rig_interfaces.scheduling): in REALTIME with scheduling 'realtime' (the default),
+    SCHED_FIFO for the loop (game, encoder, agent) and nice 19 for the recorder; nothing otherwise (LOCKSTEP runs
+    flat out, and a flat-out SCHED_FIFO loop would only starve the rest of the machine)."""
+    if scheduling not in SCHEDULINGS:
+        raise ValueError(f"scheduling must be one of {', '.join(SCHEDULINGS)}, got {scheduling!r}")
+    if mode != "realtime" or scheduling != "realtime":
+        return {}
+    loop = f"fifo:{sched.LOOP_PRIORITY}"
+    return {c.NodeRole.GAME.value: loop, c.NodeRole.ENCODER.value: loop, c.NodeRole.AGENT.value: loop,
+            c.NodeRole.RECORDER.value: f"nice:{sched.RECORDER_NICE}"}
+
+
 def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_id: Optional[int] = None,
               progress: Optional[bool] = None, lockstep_timeout_s: float = 10.0, startup_timeout_s: float = 30.0,
-              dds_profile: Path = PROFILE, on_started=None, on_progress=None, strict: bool = False) -> GraphResult:
+              dds_profile: Path = PROFILE, on_started=None, on_progress=None, strict: bool = False,
+              scheduling: str = "realtime") -> GraphResult:
     """Play one session through the graph and return how it ended. Outputs land in out_dir.
 
     on_started(pids by node name) is called once all processes are started; on_progress(rallies done) after
-    each completed rally (from a status-reading thread). strict: stop at the first foreign publisher."""
+    each completed rally (from a status-reading thread). strict: stop at the first foreign publisher.
+    scheduling: 'realtime' (default; REALTIME mode only, see scheduling_requests) or 'normal'."""
+    requests = scheduling_requests(mode, scheduling)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "logs").mkdir(exist_ok=True)
     params = node_parameters(cfg, out_dir, mode, lockstep_timeout_s)
@@ -179,14 +200,14 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
         previous = {sig: signal.signal(sig, _on_terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         return _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_profile, on_started,
-                          on_progress, strict, params)
+                          on_progress, strict, params, requests)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
 def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_profile, on_started, on_progress,
-               strict, params) -> GraphResult:
+               strict, params, requests) -> GraphResult:
     digest = cfg.digest()
     started = time.monotonic()
     segments_before = shared_memory_segments()
@@ -212,18 +233,23 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
                     on_progress(report.counters["episodes"])
 
         children: Dict[str, _Child] = {}
+        scheduling_seen: Dict[str, dict] = {}
         reason, complete = "", False
         try:
             for role in roles_to_start(cfg):
                 cmd = [sys.executable, "-m", MODULES[role]] + ros_args(params[role])
-                children[role.value] = _Child(role, cmd, env, out_dir / "logs" / f"{role.value}.log", on_status,
-                                              keep_fds=(lease.fileno(),))
+                child_env = dict(env, **{sched.ENV: requests[role.value]}) if role.value in requests else env
+                children[role.value] = _Child(role, cmd, child_env, out_dir / "logs" / f"{role.value}.log",
+                                              on_status, keep_fds=(lease.fileno(),))
             if cfg.agent == EXTERNAL_AGENT:
                 print(external_agent_instructions(cfg, env), flush=True)
             if on_started:
                 on_started({n: ch.proc.pid for n, ch in children.items()})
             game = children[c.NodeRole.GAME.value]
             while True:
+                if requests and not scheduling_seen and game.has(Status.STARTED):
+                    # read back once the graph is connected (every DDS thread exists by then)
+                    scheduling_seen.update(_scheduling_report(children, requests))
                 over = game.has(Status.OVER)
                 dead = [n for n, ch in children.items() if n != game.name and ch.proc.poll() is not None]
                 if mismatched:
@@ -262,7 +288,27 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
     return GraphResult(out_dir, complete, reason, codes, time.monotonic() - started, lease.domain_id,
                        {n: ch.log_path for n, ch in children.items()},
                        sum(ch.bad_lines for ch in children.values()), sorted(set(foreign)),
-                       {n: dict(r.bad_input) for n, r in done.items() if r is not None and r.bad_input})
+                       {n: dict(r.bad_input) for n, r in done.items() if r is not None and r.bad_input},
+                       scheduling_seen)
+
+
+def _scheduling_report(children: Dict[str, _Child], requests: Dict[str, str]) -> Dict[str, dict]:
+    """node -> what was asked, how many of its threads run under each policy, its nice value, and a one-line
+    note where the request was not met (e.g. SCHED_FIFO not permitted in this container)."""
+    out = {}
+    for name, ch in children.items():
+        asked = requests.get(name)
+        threads = sched.thread_policies(ch.proc.pid)
+        entry = {"requested": asked, "threads": threads}
+        try:
+            entry["nice"] = os.getpriority(os.PRIO_PROCESS, ch.proc.pid)
+        except OSError:
+            pass
+        if asked and asked.startswith("fifo") and threads is not None and set(threads) != {"SCHED_FIFO"}:
+            entry["note"] = (f"{name}: asked for SCHED_FIFO, threads run {threads} (not permitted here?); "
+                             f"see {ch.log_path}")
+        out[name] = entry
+    return out
 
 
 def _shut_down(children: Dict[str, _Child], complete: bool) -> Dict[str, Optional[int]]:

@@ -32,6 +32,8 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
               "ros_domain_id": result.domain_id, "bad_status_lines": result.bad_status_lines,
               "contaminated": result.contaminated, "foreign_publishers": result.foreign,
               "bad_input": result.bad_input}
+    if result.scheduling:
+        report["scheduling"] = result.scheduling
     mcap_path = out_dir / "session.mcap"
     if not mcap_path.exists():
         report["complete"] = False
@@ -122,6 +124,9 @@ def summary_text(report: dict, out_dir: Path) -> str:
     if stats:
         keys = ("timeouts", "late", "stale", "malformed", "latency_median_ms", "latency_p99_ms")
         lines.append("game: " + ", ".join(f"{k}={stats[k]:g}" for k in keys if k in stats))
+    for entry in (report.get("scheduling") or {}).values():
+        if entry.get("note"):
+            lines.append("scheduling: " + entry["note"])
     if report.get("message_counts"):
         lines.append("messages: " + ", ".join(f"{t}={n}" for t, n in report["message_counts"].items()))
     lines.append(f"outputs: {out_dir}/ (" + ", ".join(

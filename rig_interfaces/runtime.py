@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from typing import Callable
 
+from rig_interfaces import scheduling
 from rig_interfaces.config import SessionConfig, from_parameters, parameter_defaults
 from rig_interfaces.status import Status, StatusPipe, die_with_parent
 
@@ -33,6 +34,10 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
     import rclpy
 
     die_with_parent()
+    # before rclpy starts any thread, so every thread of the node inherits the policy (rig_interfaces.scheduling)
+    note = scheduling.apply_from_env()
+    if note:
+        print(note, flush=True)
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args if args is not None else sys.argv)
