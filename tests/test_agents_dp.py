@@ -202,3 +202,55 @@ def test_the_fused_expected_efe_equals_the_generic_softmax_on_any_number_of_acti
         for precision in (0.0, 1.0, 7.5):
             want = np.sum(action_distribution(G, precision, axis=0) * G, axis=0)
             np.testing.assert_allclose(expected_efe(G, precision), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("pref", ["modality", "joint"])
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("T", [1, 2, 5, 10, 20])
+def test_the_agents_plan_on_the_sparse_counts_equals_the_reference_plan(T, seed, pref):
+    """dpefe_plan_factorised (sparse ball counts, softmax relative to STAY; what DpAgent runs) equals the first
+    implementation on the dense ball matrix, at 1e-9, for any plan precision."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_factorised, dpefe_plan_reference, risk_all_states
+    B, prefs = learned_model(seed, pref)
+    Bb, Bp = B.ball_matrix(), B.paddle_matrix()
+    K = risk_all_states(B, prefs, Bb, Bp)
+    for precision in (1.0, 0.0, 0.3, 4.0):
+        G_ref, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T, precision)
+        np.testing.assert_allclose(dpefe_plan_factorised(K, B, T, precision), G_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_the_plan_is_exact_where_the_softmax_relative_to_stay_would_overflow():
+    """Where an action's EFE is > 709 nats below STAY's, exp(G_STAY - G_u) overflows: the plan must notice and
+    still equal the reference (the softmax relative to each state's minimum)."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_factorised, dpefe_plan_reference, risk_all_states
+    B, prefs = learned_model(0)
+    Bb, Bp = B.ball_matrix(), B.paddle_matrix()
+    K = risk_all_states(B, prefs, Bb, Bp)
+    K[2, ::7] += 2000.0  # STAY is very costly in every 7th state
+    with np.errstate(over="ignore"):
+        assert not np.isfinite(np.exp(K[2] - K[0])).all()  # the premise: the fast softmax would overflow
+    for precision in (1.0, 4.0):
+        G_ref, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), 5, precision)
+        G = dpefe_plan_factorised(K, B, 5, precision)
+        assert np.isfinite(G).all()
+        np.testing.assert_allclose(G, G_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_the_sparse_ball_counts_follow_the_dense_counts_even_past_eight_successors():
+    """FactorisedB keeps each ball state's successors as it learns; the sparse expectation equals the dense
+    (304 x 304) product, also once a row has more successors than its first 8 slots (the slots double)."""
+    from agent_node.agents.model import N_BALL, BallExpectation, FactorisedB
+    B, _ = learned_model(2)
+    rng = np.random.default_rng(5)
+    for b2 in rng.choice(N_BALL, size=30, replace=False):  # ball state 17 gets 30+ different successors
+        for _ in range(int(rng.integers(1, 4))):
+            B.update(17 * 8 + 3, 0, int(b2) * 8 + 3)
+    for b in range(N_BALL):
+        cols, counts = B.ball_successors(b)
+        assert sorted(cols.tolist()) == np.flatnonzero(B.ball[b]).tolist()
+        np.testing.assert_array_equal(counts, B.ball[b, cols])
+    assert len(B.ball_successors(17)[0]) >= 30
+    V = rng.normal(size=(N_BALL, 8)) * 50
+    np.testing.assert_allclose(BallExpectation(B)(V), B.ball_matrix() @ V, rtol=1e-12, atol=1e-12)
+    v = rng.normal(size=N_BALL * 8)
+    np.testing.assert_allclose(B.expect_next_sparse(v), B.expect_next(v), rtol=1e-12, atol=1e-12)

@@ -9,7 +9,8 @@ Backward recursion over T look-ahead steps for EVERY joint state at once (model.
 then u ~ sigma(ln E - precision * G_0(. | s_now)). T = 1 is one-step planning (G_0 = the one-step risk).
 The risk is summed over modalities once per step and the future term is taken once over the JOINT next
 state, so nothing is counted three times (docs/authors_code.md, defect 5). The expectation B_u^T v uses the
-factorised B: (304 x 304) @ (304 x 8) then (8 x 8) per action, never a dense 2432 x 2432 x 3 tensor.
+factorised B: the sparse ball counts (model.BallExpectation) then (8 x 8) per action, never a dense
+2432 x 2432 x 3 tensor (model.dpefe_plan_factorised).
 
 Re-planning cadence (`replan`): the plan is recomputed before an act when it is stale:
     'change'   (default) whenever B or C changed since the last plan. B learns every tick, so in practice
@@ -24,7 +25,7 @@ import time
 
 import numpy as np
 
-from agent_node.agents.model import FactorisedB, OneStepRisk, dpefe_plan, risk_all_states, softmax3
+from agent_node.agents.model import OneStepRisk, dpefe_plan_factorised, risk_all_states, softmax3
 from agent_node.agents.model_agent import ModelBasedAgent
 from agent_node.agents.params import as_float, as_int
 from agent_node.decoding import Outcome
@@ -56,8 +57,8 @@ class DpAgent(ModelBasedAgent):
         self._ticks_since_plan = 0
         self._new_rally = True
         self.plans = 0
-        # caches between plans: the normalised ball factor (only rows that learned are refreshed) and,
-        # for per-modality C, the running sums that give the risk of all state-actions in O(304 + 24)
+        # caches between plans: for per-modality C, the running sums that give the risk of all state-actions in
+        # O(304 + 24); for joint C, the dense normalised ball factor (only rows that learned are refreshed)
         self._Bb = None
         self._Bb_version = 0
         self._Bb_owner = None
@@ -66,16 +67,28 @@ class DpAgent(ModelBasedAgent):
         self._risk = OneStepRisk(self.B, self.prefs) if self.pref == "modality" else None
 
     def on_transition(self, s: int, u: int, s_next: int) -> None:
-        self._dirty_rows.add(s // 8)
-        self._notified += 1
         if self._risk is not None:
             self._risk.on_update(s, u, s_next)
+        else:  # joint C keeps the dense ball factor (_ball_matrix)
+            self._dirty_rows.add(s // 8)
+            self._notified += 1
 
     def plan(self) -> None:
         t0 = time.perf_counter()
-        if self._risk is not None and (self._risk.B is not self.B or self._risk.prefs is not self.prefs):
-            self._risk = OneStepRisk(self.B, self.prefs)  # the model objects were replaced
-            self._Bb = None
+        if self._risk is not None:
+            if self._risk.B is not self.B or self._risk.prefs is not self.prefs:
+                self._risk = OneStepRisk(self.B, self.prefs)  # the model objects were replaced
+            K = self._risk.all_states()
+        else:  # joint C: the risk needs the dense ball factor
+            K = risk_all_states(self.B, self.prefs, self._ball_matrix(), self.B.paddle_matrix())
+        self.G = dpefe_plan_factorised(K, self.B, self.horizon, self.plan_precision)
+        self._planned_at = (self.B.version, self.prefs.version)
+        self._ticks_since_plan = 0
+        self.plans += 1
+        self._plan_ms = (time.perf_counter() - t0) * 1e3
+
+    def _ball_matrix(self) -> np.ndarray:
+        """The dense (304 x 304) ball factor, refreshing only the rows that learned since the last call."""
         if self._Bb is None or self._Bb_owner is not self.B or self.B.version - self._Bb_version != self._notified:
             self._Bb = self.B.ball_matrix()  # first plan, or B was changed behind the agent's back
         elif self._dirty_rows:
@@ -84,14 +97,7 @@ class DpAgent(ModelBasedAgent):
         self._notified = 0
         self._Bb_version = self.B.version
         self._Bb_owner = self.B
-        Bb, Bp = self._Bb, self.B.paddle_matrix()
-        K = self._risk.all_states() if self._risk is not None else risk_all_states(self.B, self.prefs, Bb, Bp)
-        self.G, _ = dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), self.horizon,
-                               self.plan_precision)
-        self._planned_at = (self.B.version, self.prefs.version)
-        self._ticks_since_plan = 0
-        self.plans += 1
-        self._plan_ms = (time.perf_counter() - t0) * 1e3
+        return self._Bb
 
     def _stale(self) -> bool:
         if self.G is None or self._new_rally:

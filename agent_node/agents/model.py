@@ -234,6 +234,18 @@ class FactorisedB:
         self.S_ball_y = np.full(N_BALL, N_BALL_Y * xlx[N_BALL_Y])
         self.S_paddle = np.full((N_ACTIONS, N_PADDLE_Y), N_PADDLE_Y * xlx[N_PADDLE_Y])
         self._te = N_ACTIONS * N_STATES * math.log(N_STATES)  # TE(B), kept incrementally
+        # The ball counts once more, sparse and row by row, for the planner (BallExpectation): a ball state has
+        # few successors (<= 8 in a 70-episode session; 1.3 % of the 304 x 304 cells are ever non-zero), so
+        # the expectation over P(ball' | ball) is a sparse product plus the prior's rank-one term. Row b keeps
+        # its successors in slots 0.._succ_n[b]-1 of _succ_col / _succ_cnt; unused slots hold column 0 with
+        # count 0, so the slot arrays ARE the data of a fixed-shape CSR matrix (explicit zeros add exactly 0).
+        self._succ_cap = 8
+        self._succ_col = np.zeros((N_BALL, self._succ_cap), dtype=np.int32)
+        self._succ_cnt = np.zeros((N_BALL, self._succ_cap))
+        self._succ_n = [0] * N_BALL
+        self._succ_slot = {}  # b * N_BALL + b' -> slot in row b
+        self._succ_version = 0  # bumps when a new successor appears (the CSR structure changes)
+        self._csr_cache = None  # (version, structure) for BallExpectation
 
     # -- learning
     @staticmethod
@@ -252,6 +264,10 @@ class FactorisedB:
         self.S_ball_y[b] += step(float(self.ball_y[b, by2]), a[N_BALL_Y])
         self.S_paddle[u, p] += step(float(self.paddle[u, p, p2]), a[N_PADDLE_Y])
         self.ball[b, b2] += 1.0
+        slot = self._succ_slot.get(b * N_BALL + b2)
+        if slot is None:
+            slot = self._new_successor(b, b2)
+        self._succ_cnt[b, slot] += 1.0
         self.ball_x[b, bx2] += 1.0
         self.ball_y[b, by2] += 1.0
         self.ball_n[b] += 1.0
@@ -260,6 +276,41 @@ class FactorisedB:
         self._te += (N_ACTIONS * N_PADDLE_Y * (self.ball_entropy(b) - h_b_old)
                      + N_BALL * (self.paddle_entropy(u, p) - h_p_old))
         self.version += 1
+
+    def _new_successor(self, b: int, b2: int) -> int:
+        """A first transition b -> b2: give it the next slot of row b (doubling every row's slots if full)."""
+        slot = self._succ_n[b]
+        if slot == self._succ_cap:
+            grow = self._succ_cap
+            self._succ_col = np.hstack([self._succ_col, np.zeros((N_BALL, grow), dtype=np.int32)])
+            self._succ_cnt = np.hstack([self._succ_cnt, np.zeros((N_BALL, grow))])
+            self._succ_cap += grow
+        self._succ_col[b, slot] = b2
+        self._succ_n[b] = slot + 1
+        self._succ_slot[b * N_BALL + b2] = slot
+        self._succ_version += 1
+        return slot
+
+    def _ball_csr_structure(self):
+        """The CSR structure of BallExpectation's (304 x 305) matrix: per row its successors in slot order, then
+        column 304 (the prior); with, per entry, its source in [flat slot counts..., a] and its row. Rebuilt
+        only when a new successor appeared since the last call."""
+        if self._csr_cache is None or self._csr_cache[0] != self._succ_version:
+            n = np.array(self._succ_n, dtype=np.intp) + 1  # entries per row: the successors and the prior
+            rows = np.repeat(np.arange(N_BALL, dtype=np.intp), n)
+            indptr = np.concatenate([[0], np.cumsum(n)])
+            slot = np.arange(indptr[-1]) - np.repeat(indptr[:-1], n)  # 0 .. n_b within each row
+            last = slot == (n - 1)[rows]  # the prior entry closes each row
+            source = np.where(last, N_BALL * self._succ_cap, rows * self._succ_cap + slot)
+            col = np.append(self._succ_col.ravel(), N_BALL)
+            self._csr_cache = (self._succ_version,
+                               (col[source].astype(np.int32), indptr.astype(np.int32), source, rows))
+        return self._csr_cache[1]
+
+    def ball_successors(self, b: int) -> Tuple[np.ndarray, np.ndarray]:
+        """The ball states seen after ball state b and their counts (the sparse row of `ball`)."""
+        n = self._succ_n[b]
+        return self._succ_col[b, :n].copy(), self._succ_cnt[b, :n].copy()
 
     def ball_entropy(self, b: int) -> float:
         z = float(self.ball_n[b]) + self.prior
@@ -331,11 +382,135 @@ class FactorisedB:
         R = W @ Bp.transpose(2, 0, 1).reshape(N_PADDLE_Y, N_ACTIONS * N_PADDLE_Y)  # [b, (u, p)]
         return R.reshape(N_BALL, N_ACTIONS, N_PADDLE_Y).transpose(1, 0, 2).reshape(N_ACTIONS, N_STATES)
 
+    def expect_next_sparse(self, v: np.ndarray) -> np.ndarray:
+        """expect_next from the sparse counts (BallExpectation): the same numbers, ~1e-12, at a fraction of the
+        cost of the dense (304 x 304) product."""
+        R = np.matmul(BallExpectation(self)(v.reshape(N_BALL, N_PADDLE_Y)),
+                      paddle_transposed(self.paddle_matrix()))
+        return R.reshape(N_ACTIONS, N_STATES)
+
     def total_entropy(self) -> float:
         """TE(B) of the implied joint B: the sum over all 3 x 2432 columns P(s' | s, u) of their entropy.
         H of a column is H(ball column) + H(paddle column), so TE = 3 * 8 * sum_b H_b + 304 * sum_{u,p} H_up.
         Uniform (no data): 3 * 2432 * ln 2432. Kept incrementally (O(1) per update)."""
         return self._te
+
+
+def paddle_transposed(Bp: np.ndarray) -> np.ndarray:
+    """(3, 8, 8) [u, p, p'] -> [u, p', p], contiguous: W (304, 8) @ it[u] is sum_q W[b, q] P(q | p, u)."""
+    return np.ascontiguousarray(Bp.transpose(0, 2, 1))
+
+
+class BallExpectation:
+    """V -> E_{P(ball' | ball)}[V(ball', .)] for every ball state: the (304 x 304) @ (304 x k) product of the ball
+    factor, from FactorisedB's sparse counts. With Z_b = n_b + prior and a = prior / 304,
+
+        P(b' | b) = (c_bb' + a) / Z_b   so   E[V](b) = sum_b' (c_bb' / Z_b) V(b')  +  (a / Z_b) sum_b' V(b')
+
+    one sparse product (scipy CSR) over the augmented V_aug = [V; sum_b' V(b')] (305 x k): row b of the matrix
+    holds c_bb' / Z_b at the successors b' seen and a / Z_b in the extra column 304, so the prior's rank-one term
+    comes out of the same product. The CSR's structure (which successors each row has) is cached in the
+    FactorisedB until a new successor appears; only the values are refreshed here. A snapshot: build one per
+    plan (the counts change every tick)."""
+
+    def __init__(self, B: FactorisedB) -> None:
+        from scipy.sparse import csr_array  # here, not at import: only DP planning needs it
+
+        indices, indptr, source, rows = B._ball_csr_structure()
+        # entry values: the count of each successor slot, or a for the prior column (index 304 * cap of the
+        # source below), over Z of the entry's row
+        numerators = np.append(B._succ_cnt.ravel(), B.prior / N_BALL)
+        data = np.take(numerators, source)
+        data *= np.reciprocal(B.ball_n + B.prior)[rows]
+        self.matrix = csr_array((data, indices, indptr), shape=(N_BALL, N_BALL + 1), copy=False)
+
+    def augmented(self, V_aug: np.ndarray) -> np.ndarray:
+        """E[V] from V_aug (305, k) whose last row is the column sum of the first 304 rows."""
+        return self.matrix @ V_aug
+
+    def __call__(self, V: np.ndarray) -> np.ndarray:
+        return self.augmented(np.vstack([V, V.sum(axis=0, keepdims=True)]))
+
+
+def dpefe_plan_factorised(K: np.ndarray, B: FactorisedB, horizon: int, plan_precision: float = 1.0) -> np.ndarray:
+    """G_0 of dpefe_plan for the factorised B, in the form DpAgent plans with: the same recursion, the same
+    numbers (agreement ~1e-11 with dpefe_plan_reference; tests/test_agents_dp.py, bench/bench_dp_plan.py).
+
+    Per step: v = expected_efe(G) (a three-action softmax taken relative to STAY, into the first 2432 entries
+    of a reused buffer whose last 8 hold the column sums BallExpectation.augmented needs), the sparse ball
+    expectation, then one batched (304 x 8) @ (8 x 8) product per action that lands directly in the (3, 2432)
+    layout. Q_0 is not formed (the agent takes sigma(ln E - precision G_0) at the one state it acts in);
+    dpefe_plan gives it.
+
+    The softmax relative to STAY needs 2 exponentials per state instead of 3, but overflows where an action's
+    EFE is more than ~709 / precision nats below STAY's; an overflow turns that v into NaN, which the ball
+    expectation spreads to every state of G. So a plan whose G_0 has a NaN is recomputed with the softmax
+    relative to each state's minimum (expected_efe's, which cannot overflow)."""
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    if horizon == 1:
+        return K.copy()
+    ball = BallExpectation(B)
+    BpT = paddle_transposed(B.paddle_matrix())
+    with np.errstate(over="ignore", invalid="ignore"):
+        G = _plan_steps(K, ball, BpT, horizon, plan_precision, _expected_efe_vs_stay)
+    if np.isnan(G).any():
+        G = _plan_steps(K, ball, BpT, horizon, plan_precision, _expected_efe_vs_min)
+    return G
+
+
+def _plan_steps(K, ball, BpT, horizon, precision, expected) -> np.ndarray:
+    ones = np.ones(N_BALL)
+    scratch = np.empty((N_ACTIONS, N_STATES))
+    den = np.empty(N_STATES)
+    R = np.empty((N_ACTIONS, N_BALL, N_PADDLE_Y))
+    R2 = R.reshape(N_ACTIONS, N_STATES)
+    V_aug = np.empty((N_BALL + 1, N_PADDLE_Y))
+    v, colsum = V_aug[:N_BALL].reshape(N_STATES), V_aug[N_BALL]
+    G = K
+    for _ in range(horizon - 1):
+        expected(G, precision, scratch, den, v)
+        np.dot(ones, V_aug[:N_BALL], out=colsum)
+        np.matmul(ball.augmented(V_aug), BpT, out=R)
+        G = np.add(K, R2)
+    return G
+
+
+def _expected_efe_vs_stay(G, precision, scratch, den, out) -> np.ndarray:
+    """expected_efe for three actions into `out`, with e_u = exp(precision (G_STAY - G_u)) (e_STAY = 1):
+    v = (G_STAY + e_0 G_0 + e_1 G_1) / (1 + e_0 + e_1). Overflows (NaN) where G_STAY - G_u > ~709 / precision."""
+    g2 = G[2]
+    D = scratch[:2]
+    np.subtract(g2, G[:2], out=D)
+    if precision != 1.0:
+        D *= precision
+    np.exp(D, out=D)
+    np.add(D[0], D[1], out=den)
+    den += 1.0
+    D *= G[:2]
+    np.add(D[0], D[1], out=out)
+    out += g2
+    out /= den
+    return out
+
+
+def _expected_efe_vs_min(G, precision, scratch, den, out) -> np.ndarray:
+    """expected_efe for three actions into `out`, with e_u = exp(precision (min_u G - G_u)) <= 1: no overflow
+    (for precision 1 the same exponents, sums and order of operations as expected_efe)."""
+    g0, g1, g2 = G
+    np.minimum(g0, g1, out=den)
+    np.minimum(den, g2, out=den)
+    np.subtract(den, G, out=scratch)
+    if precision != 1.0:
+        scratch *= precision
+    np.exp(scratch, out=scratch)
+    np.add(scratch[0], scratch[1], out=den)
+    den += scratch[2]
+    scratch *= G
+    np.add(scratch[0], scratch[1], out=out)
+    out += scratch[2]
+    out /= den
+    return out
 
 
 class OneStepRisk:
