@@ -25,7 +25,10 @@ from rig_interfaces.config import SessionConfig
 
 ROOT = Path(__file__).resolve().parents[1]  # the repository (experiment/..); in an installed wheel, site-packages
 CACHE_FORMAT = 1  # bump when the cache entry layout changes
-DIAG_KEYS = ("gamma", "te_b", "te_c", "te_cl", "p_up", "p_down", "p_stay", "plan_ms")
+# replan_audits / replan_disagreements: the DP agent's audit of its re-planning cadence, cumulative over the session
+# (agent_node/agents/dpefe.py; NaN for the other agents), so the last rally's row holds the session's counts
+DIAG_KEYS = ("gamma", "te_b", "te_c", "te_cl", "p_up", "p_down", "p_stay", "plan_ms", "replan_audits",
+             "replan_disagreements")
 
 # What a session's outcome depends on (<package>/<path> in the imported package, so a checkout and an installed
 # wheel agree; under ROOT if that package is not importable; a folder means its *.py files). Only these enter the

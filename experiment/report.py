@@ -163,6 +163,58 @@ SUMMARY_COLUMNS = ("group", "metric", "n_sessions", "n_pairs", "n_missing_pairs"
                    "relchange_ci_high", "n_zero_baseline", "relchange_paper_rule_pct")
 
 
+# ---------------------------------------------------------------------------------------------- DP re-planning
+
+
+def replan_disagreement(sweep: dict) -> Dict[str, dict]:
+    """DP group -> how often its sessions acted on a plan whose argmax action is not the every-tick plan's, as
+    the agent's own audit counted it (agent_node/agents/dpefe.py: `audit`; the diagnostics' cumulative
+    replan_audits / replan_disagreements, so each session's last rally row holds its totals). Pooled over the
+    group's OK sessions: audited acts, disagreements, the rate with its Wilson 95 % interval, the per-session
+    range, and the group's re-planning parameters from config.json. Groups without an audit are left out."""
+    params = {g["name"]: g.get("params", {}) for g in sweep["config"]["groups"]}
+    out = {}
+    for g in sweep["groups"]:
+        per_session = []
+        for (gg, s), rows in sorted(sweep["diagnostics"].items()):
+            if gg != g or (gg, s) not in sweep["episodes"] or not rows:
+                continue
+            n = max((r.get("replan_audits", math.nan) for r in rows), default=math.nan)
+            k = max((r.get("replan_disagreements", math.nan) for r in rows), default=math.nan)
+            if math.isfinite(n) and math.isfinite(k) and n > 0:
+                per_session.append((int(n), int(k)))
+        if not per_session:
+            continue
+        n, k = sum(x[0] for x in per_session), sum(x[1] for x in per_session)
+        low, high = stats.wilson_interval(k, n)
+        rates = [x[1] / x[0] for x in per_session]
+        out[g] = {"replan": params.get(g, {}).get("replan"), "audit": params.get(g, {}).get("audit"),
+                  "sessions": len(per_session), "audited": n, "disagreements": k, "rate": k / n,
+                  "ci_low": low, "ci_high": high, "session_min": min(rates), "session_max": max(rates)}
+    return out
+
+
+def replan_markdown(dis: Dict[str, dict]) -> List[str]:
+    if not dis:
+        return ["No DP group of this sweep audited its re-planning (agent parameter `audit`).", ""]
+    lines = ["How often each DP group acted differently from planning on every tick (the dp agent's own "
+             "default): on about 1 in `audit` rally acts the agent also planned from its current model and "
+             "counted the acts whose argmax action was not the fresh plan's. The audit draws no random number "
+             "and changes nothing the session does. Acts within a session are not independent, so the pooled "
+             "interval is narrower than the spread over sessions suggests; the per-session range is beside it.",
+             "",
+             "| group | re-planning | audit 1 in | sessions | audited acts | disagreements | rate % [Wilson 95% CI] | "
+             "per session % |", "|---|---|---|---|---|---|---|---|"]
+    for g, d in dis.items():
+        lines.append(f"| {g} | {d['replan']} | {d['audit']} | {d['sessions']} | {d['audited']} | "
+                     f"{d['disagreements']} | {100 * d['rate']:.2f} [{100 * d['ci_low']:.2f}, "
+                     f"{100 * d['ci_high']:.2f}] | {100 * d['session_min']:.2f}-{100 * d['session_max']:.2f} |")
+    n = sum(d["audited"] for d in dis.values())
+    k = sum(d["disagreements"] for d in dis.values())
+    lines += ["", f"All DP groups: {k} of {n} audited acts, {100 * k / n:.2f} %.", ""]
+    return lines
+
+
 # ---------------------------------------------------------------------------------------------- for the figures
 
 
@@ -343,8 +395,10 @@ def write_report(out_dir: Path, timing: str = DEFAULT_TIMING, aggregation: str =
     for m in METRICS:
         lines += [f"### {METRIC_LABEL[m]} ({label})", "", summary_markdown(rows, m), ""]
     lines += [f"### average rally length, {other} timing ({_label(other, aggregation)}) for comparison", "",
-              summary_markdown(rows_other, "average_rally_length"), "",
-              "## Figures", ""]
+              summary_markdown(rows_other, "average_rally_length"), ""]
+    if any(g.startswith("DP-") for g in sweep["groups"]):
+        lines += ["## DP re-planning against every-tick planning", "", *replan_markdown(replan_disagreement(sweep))]
+    lines += ["## Figures", ""]
     for m in METRICS:
         lines += [f"![{METRIC_LABEL[m]}]({rel(figs['box_' + m])})", ""]
     lines += [f"![relative change]({rel(figs['relative'])})", "",

@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
 
+from agent_node.agents.dpefe import parse_replan
 from rig_interfaces.config import SessionConfig
 from rig_interfaces.contract import Condition
 
@@ -25,12 +26,17 @@ PRESETS: Dict[str, dict] = {
 # The path a session took. It enters the cache key and the report; which code runs the session is the
 # runner's business (experiment.executors.run_sweep), not the spec's.
 VIAS = ("in-process", "graph")
-# DP-T groups re-plan after every hit / miss and at every rally start on the current model ('outcome'), not on
-# every tick (the dp agent's own default, 'change'): every-tick planning makes the DP groups ~20-90 CPU-s per
-# session and the paper preset ~2 hours on 2 cores, while the plan already gives Q(u|s) for every state, so the
-# agent always acts on its current observation. `rig experiment --dp-replan change` restores the agent default.
-DP_REPLANS = ("outcome", "change")
-DP_SWEEP_REPLAN = "outcome"
+# DP-T groups re-plan after every hit / miss, at every rally start and at least every 4 ticks on the current
+# model ('outcome+4'), not on every tick (the dp agent's own default, 'change'), which costs ~3.5x the CPU (DP-20
+# 11.5 vs 3.2 CPU-s per 70-episode session). The plan gives Q(u|s) for every state, so the agent always acts on its
+# current observation; the cadence only decides how stale the model behind that plan may be. Measured with
+# bench/bench_dp_replan.py (every act audited, 3 seeds x DP-2/5/10/20): the argmax action differs from every-tick
+# planning's on <= 1 % of acts with 'outcome+4', ~5 % with 'outcome' alone (docs/experiment.md). Every sweep
+# measures it again on its own sessions: DP groups audit ~1 in DP_SWEEP_AUDIT rally acts (agent parameter
+# `audit`; it changes nothing the session does) and `rig report` prints the rates. `--dp-replan change` restores
+# the agent default, `--dp-audit 0` turns the audit off.
+DP_SWEEP_REPLAN = "outcome+4"
+DP_SWEEP_AUDIT = 16
 
 
 class SweepError(ValueError):
@@ -53,10 +59,21 @@ class Group:
 _GROUP_RE = re.compile(r"^(DP|CFL)-(\d+)$", re.IGNORECASE)
 
 
-def parse_group(name: str, dp_replan: str = DP_SWEEP_REPLAN) -> Group:
-    """'random', 'AIF-1', 'DP-T' or 'CFL-T' (any T >= 1) -> the agent and its parameters."""
-    if dp_replan not in DP_REPLANS:
-        raise SweepError(f"dp_replan must be one of {', '.join(DP_REPLANS)}, got {dp_replan!r}")
+def check_dp_replan(dp_replan) -> str:
+    """A DP re-planning cadence as the dp agent takes it ('change', 'outcome', 'outcome+N', N), normalised."""
+    try:
+        mode, every = parse_replan(dp_replan)
+    except ValueError as exc:
+        raise SweepError(f"dp_replan: {exc}") from None
+    return {"every": str(every), "outcome": "outcome" if every is None else f"outcome+{every}"}.get(mode, mode)
+
+
+def parse_group(name: str, dp_replan: str = DP_SWEEP_REPLAN, dp_audit: int = DP_SWEEP_AUDIT) -> Group:
+    """'random', 'AIF-1', 'DP-T' or 'CFL-T' (any T >= 1) -> the agent and its parameters. DP groups re-plan
+    with dp_replan and audit ~1 in dp_audit acts against every-tick planning (0 = no audit)."""
+    dp_replan = check_dp_replan(dp_replan)
+    if isinstance(dp_audit, bool) or not isinstance(dp_audit, int) or dp_audit < 0:
+        raise SweepError(f"dp_audit must be an integer >= 0, got {dp_audit!r}")
     text = name.strip()
     if text.lower() == "random":
         return Group("random", "random", {})
@@ -66,19 +83,23 @@ def parse_group(name: str, dp_replan: str = DP_SWEEP_REPLAN) -> Group:
     if m and int(m.group(2)) >= 1:
         kind, t = m.group(1).upper(), int(m.group(2))
         if kind == "DP":
-            return Group(f"DP-{t}", "dp", {"horizon": t, "replan": dp_replan})
+            params = {"horizon": t, "replan": dp_replan}
+            if dp_audit:
+                params["audit"] = dp_audit
+            return Group(f"DP-{t}", "dp", params)
         return Group(f"CFL-{t}", "cfl", {"memory": t})
     raise SweepError(f"unknown group {name!r}; valid groups: {', '.join(PAPER_GROUPS)} "
                      f"(or DP-T / CFL-T for any whole T >= 1)")
 
 
-def parse_groups(text_or_names, dp_replan: str = DP_SWEEP_REPLAN) -> Tuple[Group, ...]:
+def parse_groups(text_or_names, dp_replan: str = DP_SWEEP_REPLAN, dp_audit: int = DP_SWEEP_AUDIT
+                 ) -> Tuple[Group, ...]:
     """'G1,G2,...' or a list of names -> the groups, in order; empty or repeated names are refused."""
     names = text_or_names.split(",") if isinstance(text_or_names, str) else list(text_or_names)
     names = [n for n in (s.strip() for s in names) if n]
     if not names:
         raise SweepError(f"no groups given; valid groups: {', '.join(PAPER_GROUPS)}")
-    groups = tuple(parse_group(n, dp_replan) for n in names)
+    groups = tuple(parse_group(n, dp_replan, dp_audit) for n in names)
     seen = set()
     for g in groups:
         if g.name in seen:
@@ -128,8 +149,8 @@ class SweepSpec:
 
 
 def spec_from_preset(preset: str, **overrides) -> SweepSpec:
-    """A preset's spec; groups / seeds / first_seed / episodes / minutes / dp_replan and any SweepSpec field
-    given here replace the preset's."""
+    """A preset's spec; groups / seeds / first_seed / episodes / minutes / dp_replan / dp_audit and any SweepSpec
+    field given here replace the preset's."""
     if preset not in PRESETS:
         raise SweepError(f"unknown preset {preset!r}; valid presets: {', '.join(PRESETS)}")
     p = dict(PRESETS[preset])
@@ -137,10 +158,11 @@ def spec_from_preset(preset: str, **overrides) -> SweepSpec:
     n_seeds = overrides.pop("seeds", None) or p["seeds"]
     first_seed = overrides.pop("first_seed", 0)
     dp_replan = overrides.pop("dp_replan", DP_SWEEP_REPLAN)
+    dp_audit = overrides.pop("dp_audit", DP_SWEEP_AUDIT)
     minutes = overrides.pop("minutes", None)
     episodes = overrides.pop("episodes", None)
     if minutes is None and episodes is None:
         episodes = p["episodes"]
-    return SweepSpec(groups=parse_groups(groups, dp_replan) if not isinstance(groups[0], Group) else tuple(groups),
+    return SweepSpec(groups=parse_groups(groups, dp_replan, dp_audit) if not isinstance(groups[0], Group) else tuple(groups),
                      seeds=tuple(range(first_seed, first_seed + n_seeds)), episodes=episodes, minutes=minutes,
                      preset=preset, **overrides)

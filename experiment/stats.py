@@ -7,6 +7,7 @@
     relative_change          relative improvement with an explicit zero-baseline rule (no session dropped)
     ols                      least squares line with its 95 % confidence band
     spearman                 rank correlation (e.g. CFL memory vs performance)
+    wilson_interval          confidence interval of a proportion (e.g. the DP re-planning disagreement)
 
 Choices (docs/experiment.md): pairs with a NaN on either side are left out and counted (a session whose window
 holds no rally has no value); the Wilcoxon test drops zero differences (Wilcoxon's own rule, zero_method='wilcox'),
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Sequence
+from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
@@ -205,3 +206,13 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> Dict[str, float]:
         return {"n": int(ok.sum()), "rho": math.nan, "p": math.nan}
     res = stats.spearmanr(xa[ok], ya[ok])
     return {"n": int(ok.sum()), "rho": float(res.statistic), "p": float(res.pvalue)}
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> Tuple[float, float]:
+    """The Wilson score interval (default 95 %) of a proportion k / n; (nan, nan) for n = 0."""
+    if n <= 0:
+        return math.nan, math.nan
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)

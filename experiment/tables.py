@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # executors imports this module to write the tables; a runtim
 RALLY_COLUMNS = ("group", "agent", "seed", "episode", "start_tick", "end_tick", "start_min", "end_min",
                  "paper_start_min", "hits", "ace", "long")
 DIAG_COLUMNS = ("group", "seed", "episode", "paper_start_min", "gamma", "te_b", "te_c", "te_cl", "nte_b", "nte_c",
-                "nte_cl", "p_up", "p_down", "p_stay", "plan_ms")
+                "nte_cl", "p_up", "p_down", "p_stay", "plan_ms", "replan_audits", "replan_disagreements")
 SESSION_COLUMNS = ("group", "agent", "params", "seed", "status", "episodes", "total_hits", "ticks",
                    "refused_frames", "wall_s", "cpu_s", "cache_key")
 FAILURE_COLUMNS = ("group", "seed", "config", "error")

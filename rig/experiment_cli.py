@@ -46,10 +46,19 @@ def _groups(text: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _dp_replan(text: str) -> str:
+    from experiment.spec import SweepError, check_dp_replan
+
+    try:
+        return check_dp_replan(text)
+    except SweepError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_parsers(sub) -> None:
     """Add `experiment` and `report` to rig's subparsers (and to its {a,b,...} metavar, if it lists them)."""
     from recorder.metrics import AGGREGATIONS, TIMINGS
-    from experiment.spec import PRESETS, VIAS
+    from experiment.spec import DP_SWEEP_AUDIT, DP_SWEEP_REPLAN, PRESETS, VIAS
     from rig_interfaces.contract import CONDITIONS, Condition
 
     ex = sub.add_parser("experiment", help="run the paper's sweep of groups x seeds (cached, parallel)",
@@ -74,10 +83,15 @@ def add_parsers(sub) -> None:
     ex.add_argument("--via", choices=VIAS, default="in-process",
                     help="in-process (default) or graph: every session through the ROS 2 graph, one at a time "
                          "(slow; for a few seeds; must run inside `unshare -n`)")
-    ex.add_argument("--dp-replan", choices=("outcome", "change"), default="outcome",
-                    help="when DP-T groups re-plan: after every hit / miss and rally start (default; fast) or "
-                         "whenever the model changed, i.e. every tick (the dp agent's own default; ~2 h for the "
-                         "paper preset on 2 cores)")
+    ex.add_argument("--dp-replan", type=_dp_replan, default=DP_SWEEP_REPLAN, metavar="CADENCE",
+                    help=f"when DP-T groups re-plan (default {DP_SWEEP_REPLAN}: after every hit / miss, at rally "
+                         f"starts and every 4 ticks; <= 1 %% of acts differ from every-tick planning): outcome, "
+                         f"outcome+N, N, or change (whenever the model changed, i.e. every tick: the dp agent's own "
+                         f"default, ~3.5x the DP groups' CPU time)")
+    ex.add_argument("--dp-audit", type=_non_negative_int, default=DP_SWEEP_AUDIT, metavar="A",
+                    help=f"DP groups compare their action with every-tick planning on ~1 in A rally acts (default "
+                         f"{DP_SWEEP_AUDIT}; 0 = off); `rig report` prints the disagreement. It changes nothing the "
+                         f"sessions do, but A enters the group parameters (and the cache key)")
     ex.add_argument("--no-progress", action="store_true", help="no progress bar")
     ex.add_argument("--report", action="store_true", help="write the report (default options) when done")
 
@@ -99,7 +113,7 @@ def cmd_experiment(args) -> int:
     try:
         spec = spec_from_preset(args.preset, groups=args.groups, seeds=args.seeds, first_seed=args.first_seed,
                                 episodes=args.episodes, minutes=args.minutes, condition=args.condition,
-                                via=args.via, dp_replan=args.dp_replan)
+                                via=args.via, dp_replan=args.dp_replan, dp_audit=args.dp_audit)
     except SweepError as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
     if args.via == "graph":

@@ -254,3 +254,85 @@ def test_the_sparse_ball_counts_follow_the_dense_counts_even_past_eight_successo
     np.testing.assert_allclose(BallExpectation(B)(V), B.ball_matrix() @ V, rtol=1e-12, atol=1e-12)
     v = rng.normal(size=N_BALL * 8)
     np.testing.assert_allclose(B.expect_next_sparse(v), B.expect_next(v), rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ re-planning cadence and audit
+def wandering_stream(seed, n=400):
+    """Observations of a ball drifting across the field, with a hit or miss every 50 acts."""
+    rng = np.random.default_rng(seed)
+    bx, by, p = 10, 3, 4
+    for k in range(n):
+        yield Observation(bx, by, p)
+        if k % 50 == 49:
+            yield "hit" if rng.random() < 0.5 else "miss"
+        bx = int(np.clip(bx + rng.integers(-1, 2), 0, 37))
+        by = int(np.clip(by + rng.integers(-1, 2), 0, 7))
+        p = int(np.clip(p + rng.integers(-1, 2), 0, 7))
+
+
+def test_disagrees_compares_argmax_actions_with_ties():
+    from agent_node.agents.dpefe import disagrees
+    assert not disagrees(np.array([0.5, 0.3, 0.2]), np.array([0.6, 0.3, 0.1]))
+    assert disagrees(np.array([0.5, 0.3, 0.2]), np.array([0.3, 0.6, 0.1]))
+    assert not disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.45, 0.45, 0.1]))  # tie: the first is a maximiser
+    assert not disagrees(np.array([0.2, 0.5, 0.3]), np.array([0.45, 0.45, 0.1]))
+    assert disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.3, 0.6, 0.1]))  # np.argmax picks UP, fresh says DOWN
+
+
+@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "change"])
+def test_the_audit_counts_the_acts_an_independent_every_tick_plan_disagrees_with(replan):
+    """Known answer: after every act the test plans from the agent's current model with the reference code on
+    the dense ball matrix and counts the acts whose argmax differs; the agent's audit (every act) must count
+    the same. Every-tick planning ('change') disagrees with itself on no act; 'outcome' does on some here."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_reference, risk_all_states
+    agent = make_agent("dp", horizon=3, replan=replan, audit=1)
+    agent.reset(np.random.default_rng(7))
+    acts = disagreed = 0
+    for item in wandering_stream(1):
+        if isinstance(item, str):
+            agent.learn(item)
+            continue
+        agent.act(item)
+        acts += 1
+        Bb, Bp = agent.B.ball_matrix(), agent.B.paddle_matrix()
+        K = risk_all_states(agent.B, agent.prefs, Bb, Bp)
+        G, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), 3)
+        p_fresh = softmax(-G[:, item.index])
+        if p_fresh[int(np.argmax(agent._p))] < p_fresh.max() - 1e-12:
+            disagreed += 1
+    d = agent.diagnostics()
+    assert (d["replan_audits"], d["replan_disagreements"]) == (acts, disagreed)
+    if replan == "change":
+        assert disagreed == 0
+    if replan == "outcome":
+        assert disagreed > 0  # the premise: a stale plan does change some actions on this stream
+
+
+def test_the_audit_samples_about_one_act_in_A_and_changes_nothing_the_session_does():
+    from rig.loop import run_session
+    from rig_interfaces.config import SessionConfig
+    runs = {a: run_session(SessionConfig(seed=3, agent="dp", episodes=8,
+                                         agent_params={"horizon": 2, "replan": "outcome+4", "audit": a}))
+            for a in (0, 1, 16)}
+    assert runs[0].actions == runs[1].actions == runs[16].actions
+    assert [e.hits for e in runs[0].episodes] == [e.hits for e in runs[16].episodes]
+    acts = runs[1].diagnostics[-1]["replan_audits"]
+    assert runs[0].diagnostics[-1]["replan_audits"] == 0
+    assert abs(runs[16].diagnostics[-1]["replan_audits"] - acts / 16) <= 3
+
+
+def test_replan_outcome_plus_n_replans_at_outcomes_and_every_n_ticks():
+    agent = make_agent("dp", horizon=2, replan="outcome+3")
+    assert agent.replan == "outcome+3"
+    agent.reset(np.random.default_rng(0))
+    plans = []
+    for k in range(10):
+        agent.act(Observation(10 + k, 3, 4))
+        plans.append(agent.plans)
+    assert plans == [1, 1, 1, 2, 2, 2, 3, 3, 3, 4]  # the rally's first act, then every 3 ticks
+    agent.learn("hit")  # C changed: the next act re-plans at once
+    agent.act(Observation(30, 3, 4))
+    assert agent.plans == 5
+    for bad in ("outcome+0", "outcome+x", "sometimes+2"):
+        with pytest.raises(ValueError, match="replan must be"):
+            make_agent("dp", replan=bad)

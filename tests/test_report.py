@@ -129,3 +129,23 @@ def test_simulated_timing_summary_matches_by_hand(sweep_dir, fresh):
 def test_not_a_sweep_folder_is_a_clear_error(tmp_path):
     with pytest.raises(ReportError, match="rig experiment"):
         write_report(tmp_path)
+
+
+def test_the_report_states_the_dp_replanning_disagreement_the_sessions_counted(tmp_path):
+    """The DP section pools what each session's agent audited (its last rally's cumulative counters), here
+    checked against the same sessions played again in-process."""
+    from experiment.report import replan_disagreement
+
+    spec = SweepSpec(groups=parse_groups("DP-2", dp_replan="outcome", dp_audit=2), seeds=(0, 1), episodes=6)
+    run_sweep(spec, tmp_path, run_session, jobs=1)
+    report = write_report(tmp_path).read_text()
+    n = k = 0
+    for s in spec.seeds:
+        last = run_session(spec.config(spec.groups[0], s)).diagnostics[-1]
+        n, k = n + int(last["replan_audits"]), k + int(last["replan_disagreements"])
+    assert n > 0
+    from experiment.report import load_sweep
+    d = replan_disagreement(load_sweep(tmp_path))["DP-2"]
+    assert (d["audited"], d["disagreements"], d["sessions"], d["replan"], d["audit"]) == (n, k, 2, "outcome", 2)
+    assert "## DP re-planning against every-tick planning" in report
+    assert f"| DP-2 | outcome | 2 | 2 | {n} | {k} | {100 * k / n:.2f} [" in report

@@ -11,7 +11,8 @@ from agent_node.agents.model import nte
 from experiment import cache
 from experiment.cache import cache_path, source_fingerprint
 from experiment.executors import run_sweep
-from experiment.spec import Group, SweepError, SweepSpec, parse_group, parse_groups, spec_from_preset
+from experiment.spec import (DP_SWEEP_AUDIT, DP_SWEEP_REPLAN, Group, SweepError, SweepSpec, parse_group, parse_groups,
+                             spec_from_preset)
 from experiment.tables import read_table
 from rig.loop import run_session
 from rig_interfaces.config import SessionConfig
@@ -44,8 +45,15 @@ def refusing_cfl(cfg):
 
 def test_groups_and_presets():
     assert parse_group("AIF-1") == Group("AIF-1", "aif", {})
-    assert parse_group("dp-5") == Group("DP-5", "dp", {"horizon": 5, "replan": "outcome"})
+    assert parse_group("dp-5") == Group("DP-5", "dp", {"horizon": 5, "replan": DP_SWEEP_REPLAN,
+                                                        "audit": DP_SWEEP_AUDIT})
     assert parse_group("DP-5", dp_replan="change").params["replan"] == "change"
+    assert parse_group("DP-5", dp_replan="outcome + 8", dp_audit=0).params == {"horizon": 5, "replan": "outcome+8"}
+    for bad in ("often", "outcome+0", "outcome+", "change+2"):
+        with pytest.raises(SweepError, match="replan must be"):
+            parse_group("DP-5", dp_replan=bad)
+    with pytest.raises(SweepError, match="dp_audit"):
+        parse_group("DP-5", dp_audit=-1)
     assert parse_group("CFL-32") == Group("CFL-32", "cfl", {"memory": 32})
     with pytest.raises(SweepError, match="valid groups: random, AIF-1, DP-2"):
         parse_group("CFL-x")

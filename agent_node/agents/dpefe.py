@@ -13,14 +13,26 @@ factorised B: the sparse ball counts (model.BallExpectation) then (8 x 8) per ac
 2432 x 2432 x 3 tensor (model.dpefe_plan_factorised).
 
 Re-planning cadence (`replan`): the plan is recomputed before an act when it is stale:
-    'change'   (default) whenever B or C changed since the last plan. B learns every tick, so in practice
-               this re-plans every rally tick on the current observation (never on a stale one).
-    'outcome'  when C changed (after every hit and miss) and at the first act of every rally; B keeps
-               learning in between and enters the next plan. Much cheaper; at least once per rally.
-    N (int)    at most every N ticks, if the model changed (and always at a rally's first act).
+    'change'     (default) whenever B or C changed since the last plan. B learns every tick, so in practice
+                 this re-plans every rally tick on the current observation (never on a stale one).
+    'outcome'    when C changed (after every hit and miss) and at the first act of every rally; B keeps
+                 learning in between and enters the next plan. Much cheaper; at least once per rally.
+    'outcome+N'  as 'outcome', and also once N ticks have passed since the last plan (if B changed): the
+                 sweep's default with N = 4 (experiment/spec.py; its action disagreement with 'change' is
+                 measured, see `audit`)
+    N (int)      at most every N ticks, if the model changed (and always at a rally's first act).
+
+Audit (`audit` = A > 0): on about 1 in A rally acts the agent also plans from its current model, as 'change'
+would, and counts whether the action it acts on (the argmax of its action distribution) is not an argmax of
+the fresh plan's distribution at the same state (`replan_audits`, `replan_disagreements` in diagnostics(),
+cumulative over the session). On acts where the cadence re-planned anyway the two plans are the same one and
+agree. The audited acts are chosen by the act count alone (k * golden ratio mod 1 < 1 / A: no period, so no
+locking onto the re-planning cadence) and an audit draws no random number and changes no state of the agent
+but its counters: the session plays exactly as without it.
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -31,23 +43,48 @@ from agent_node.agents.params import as_float, as_int
 from agent_node.decoding import Outcome
 
 
+GOLDEN_FRACTION = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def parse_replan(replan):
+    """'change' | 'outcome' | 'outcome+N' | N -> (mode, N or None), mode in 'change', 'outcome', 'every'."""
+    text = "".join(str(replan).split())  # 'outcome + 4' as 'outcome+4'
+    if text in ("change", "outcome"):
+        return text, None
+    kind, plus, n = text.partition("+")
+    try:
+        if plus and kind == "outcome":
+            return "outcome", as_int("replan", n, lo=1)
+        if not plus:
+            return "every", as_int("replan", replan, lo=1)
+    except ValueError:
+        pass
+    raise ValueError(f"replan must be 'change', 'outcome', 'outcome+N' or an integer N >= 1, got {replan!r}")
+
+
+def disagrees(p_acted: np.ndarray, p_fresh: np.ndarray, tol: float = 1e-12) -> bool:
+    """Whether the argmax action of p_acted (the first one on ties, as np.argmax) is not an argmax of p_fresh
+    (within tol): the audit's test of one act."""
+    return bool(p_fresh[int(np.argmax(p_acted))] < np.max(p_fresh) - tol)
+
+
 class DpAgent(ModelBasedAgent):
     """Parameters: horizon T (default 2), precision (default 1.0), plan_precision (the softmax inside the
-    recursion, default 1.0 = eq. actdist as written), replan ('change' | 'outcome' | N), plus the model
-    parameters of AifAgent (b_prior, pref, pref_rate, pref_window)."""
+    recursion, default 1.0 = eq. actdist as written), replan ('change' | 'outcome' | 'outcome+N' | N), audit
+    (0 = off; A: compare with every-tick planning on ~1 in A acts), plus the model parameters of AifAgent
+    (b_prior, pref, pref_rate, pref_window)."""
 
     name = "dp"
 
-    def __init__(self, horizon: int = 2, plan_precision: float = 1.0, replan: str = "change", **model) -> None:
+    def __init__(self, horizon: int = 2, plan_precision: float = 1.0, replan: str = "change", audit: int = 0,
+                 **model) -> None:
         self.horizon = as_int("horizon", horizon, lo=1)
         self.plan_precision = as_float("plan_precision", plan_precision, lo=0.0)
-        if str(replan) in ("change", "outcome"):
-            self.replan = str(replan)
-        else:
-            try:
-                self.replan = as_int("replan", replan, lo=1)
-            except ValueError:
-                raise ValueError(f"replan must be 'change', 'outcome' or an integer >= 1, got {replan!r}") from None
+        self._replan_mode, self._replan_every = parse_replan(replan)
+        # as given, normalised: 'change', 'outcome', 'outcome+N' or the integer N
+        self.replan = {"every": self._replan_every, "outcome": "outcome" if self._replan_every is None else
+                       f"outcome+{self._replan_every}"}.get(self._replan_mode, self._replan_mode)
+        self.audit = as_int("audit", audit, lo=0)
         super().__init__(**model)
 
     def _init_model(self) -> None:
@@ -57,6 +94,9 @@ class DpAgent(ModelBasedAgent):
         self._ticks_since_plan = 0
         self._new_rally = True
         self.plans = 0
+        self._acts = 0  # rally acts this session (the audit's clock)
+        self.replan_audits = 0
+        self.replan_disagreements = 0
         # caches between plans: for per-modality C, the running sums that give the risk of all state-actions in
         # O(304 + 24); for joint C, the dense normalised ball factor (only rows that learned are refreshed)
         self._Bb = None
@@ -75,17 +115,21 @@ class DpAgent(ModelBasedAgent):
 
     def plan(self) -> None:
         t0 = time.perf_counter()
+        self.G = self._fresh_plan()
+        self._planned_at = (self.B.version, self.prefs.version)
+        self._ticks_since_plan = 0
+        self.plans += 1
+        self._plan_ms = (time.perf_counter() - t0) * 1e3
+
+    def _fresh_plan(self) -> np.ndarray:
+        """G_0 from the current model (stores nothing but the risk / ball-factor caches of that same model)."""
         if self._risk is not None:
             if self._risk.B is not self.B or self._risk.prefs is not self.prefs:
                 self._risk = OneStepRisk(self.B, self.prefs)  # the model objects were replaced
             K = self._risk.all_states()
         else:  # joint C: the risk needs the dense ball factor
             K = risk_all_states(self.B, self.prefs, self._ball_matrix(), self.B.paddle_matrix())
-        self.G = dpefe_plan_factorised(K, self.B, self.horizon, self.plan_precision)
-        self._planned_at = (self.B.version, self.prefs.version)
-        self._ticks_since_plan = 0
-        self.plans += 1
-        self._plan_ms = (time.perf_counter() - t0) * 1e3
+        return dpefe_plan_factorised(K, self.B, self.horizon, self.plan_precision)
 
     def _ball_matrix(self) -> np.ndarray:
         """The dense (304 x 304) ball factor, refreshing only the rows that learned since the last call."""
@@ -103,18 +147,35 @@ class DpAgent(ModelBasedAgent):
         if self.G is None or self._new_rally:
             return True
         versions = (self.B.version, self.prefs.version)
-        if self.replan == "change":
+        if self._replan_mode == "change":
             return versions != self._planned_at
-        if self.replan == "outcome":
-            return versions[1] != self._planned_at[1]
-        return self._ticks_since_plan >= self.replan and versions != self._planned_at
+        if self._replan_mode == "outcome":
+            if versions[1] != self._planned_at[1]:
+                return True
+            return self._replan_every is not None and self._ticks_since_plan >= self._replan_every \
+                and versions != self._planned_at
+        return self._ticks_since_plan >= self._replan_every and versions != self._planned_at
 
     def action_probabilities(self, s: int) -> np.ndarray:
-        if self._stale():
+        replanned = self._stale()
+        if replanned:
             self.plan()
         self._new_rally = False
         self._ticks_since_plan += 1
-        return softmax3(self.G[:, s].tolist(), self.precision, self.log_E)
+        p = softmax3(self.G[:, s].tolist(), self.precision, self.log_E)
+        self._acts += 1
+        if self.audit and (self._acts * GOLDEN_FRACTION) % 1.0 < 1.0 / self.audit:
+            self.replan_audits += 1
+            if not replanned and disagrees(p, softmax3(self._fresh_plan()[:, s].tolist(), self.precision,
+                                                       self.log_E)):
+                self.replan_disagreements += 1
+        return p
+
+    def diagnostics(self):
+        d = super().diagnostics()
+        d["replan_audits"] = float(self.replan_audits)
+        d["replan_disagreements"] = float(self.replan_disagreements)
+        return d
 
     def on_outcome(self, outcome: str) -> None:
         if outcome == Outcome.MISS:

@@ -1,0 +1,57 @@
+"""How often the DP agent's re-planning cadence changes the action it takes, against planning on every tick
+(prints figures; not a timed test). This is how the sweep's default cadence was chosen (experiment/spec.py
+DP_SWEEP_REPLAN); the sweep itself then measures it on its own sessions (the agent's `audit`; `rig report`).
+
+    .venv/bin/python bench/bench_dp_replan.py [--seeds 3] [--horizons 2,5,10,20] [--policies outcome,outcome+4,outcome+8]
+
+Each session is the sweep's (70 episodes, stimulus condition, in-process) with the DP agent's audit on every
+rally act (audit = 1): on each act the agent also plans from its current model, as the every-tick default
+('change') would, and counts the acts whose argmax action is not an argmax of that fresh plan
+(agent_node/agents/dpefe.py). The audit changes nothing the session does, so the figure is the cadence's own,
+on its own trajectory. Printed per horizon and policy: disagreements / audited acts pooled over the seeds, the
+range over seeds, and the CPU seconds per session (audit included: about every-tick planning's cost).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.loop import run_session  # noqa: E402
+from rig_interfaces.config import SessionConfig  # noqa: E402
+
+
+def audit_session(horizon: int, replan: str, seed: int, episodes: int = 70):
+    """(audited acts, disagreements, CPU s) of one sweep-like DP session with audit = 1."""
+    c0 = time.process_time()
+    r = run_session(SessionConfig(seed=seed, agent="dp", episodes=episodes,
+                                  agent_params={"horizon": horizon, "replan": replan, "audit": 1}))
+    last = r.diagnostics[-1]
+    return int(last["replan_audits"]), int(last["replan_disagreements"]), time.process_time() - c0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--horizons", default="2,5,10,20")
+    ap.add_argument("--policies", default="outcome,outcome+4,outcome+8")
+    ap.add_argument("--episodes", type=int, default=70)
+    args = ap.parse_args()
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    print(f"{'group':>6s} {'replan':>10s} {'disagree / audited':>20s} {'rate':>7s} {'per seed':>14s} {'cpu s':>6s}")
+    for T in (int(t) for t in args.horizons.split(",")):
+        for policy in args.policies.split(","):
+            rows = [audit_session(T, policy, s, args.episodes) for s in seeds]
+            n, k = sum(r[0] for r in rows), sum(r[1] for r in rows)
+            rates = [100.0 * r[1] / r[0] for r in rows]
+            print(f"{'DP-' + str(T):>6s} {policy:>10s} {k:>9d} / {n:<8d} {100.0 * k / n:6.2f}% "
+                  f"{min(rates):5.2f}-{max(rates):5.2f} % {sum(r[2] for r in rows) / len(rows):6.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
