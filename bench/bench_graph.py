@@ -2,7 +2,8 @@
 command latency distribution in REALTIME mode. Prints its figures; asserts nothing.
 
 Run inside a private network namespace (`make bench`). Targets (issue 2): >= 500 ticks/s through the graph,
->= 20,000 ticks/s in-process with the random agent, realtime p99 command latency < 5 ms.
+>= 20,000 ticks/s in-process with the random agent, realtime p99 command latency < 5 ms (issue 12: with the
+loop under SCHED_FIFO and the recorder at nice 19, `--scheduling realtime`, compared with `normal`).
 """
 from __future__ import annotations
 
@@ -25,12 +26,12 @@ def in_process(seeds, episodes):
     return rates
 
 
-def graph(seeds, episodes, mode="lockstep", minutes=None):
+def graph(seeds, episodes, mode="lockstep", minutes=None, scheduling="realtime"):
     rows = []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as d:
             cfg = SessionConfig(seed=seed, episodes=None if minutes else episodes, minutes=minutes)
-            rep = run_graph_session(cfg, Path(d), mode=mode, progress=False)
+            rep = run_graph_session(cfg, Path(d), mode=mode, progress=False, scheduling=scheduling)
             stats = rep["game_end_statistics"] or {}
             rows.append((rep, stats))
             if not rep["complete"]:
@@ -43,6 +44,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=70)
     ap.add_argument("--realtime-minutes", type=float, default=0.5, help="simulated = wall minutes in realtime")
+    ap.add_argument("--scheduling", default="realtime,normal",
+                    help="REALTIME runs, in this order: realtime (SCHED_FIFO loop, nice-19 recorder, where "
+                         "permitted) and / or normal (default scheduling); default both")
     args = ap.parse_args()
     seeds = list(range(args.seeds))
 
@@ -62,10 +66,14 @@ def main() -> None:
           f"{sum(s['timeouts'] for _, s in rows):g}")
     print(f"  graph / in-process speed: {statistics.median(play) / statistics.median(rates):.3f}")
 
-    print(f"graph REALTIME, random agent, {args.realtime_minutes:g} min at 60 ms per tick")
-    (rep, s), = graph([0], None, mode="realtime", minutes=args.realtime_minutes)
-    print(f"  command latency: median {s['latency_median_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms; "
-          f"late {s['late']:g} of {s['ticks']:g} ticks")
+    for scheduling in args.scheduling.split(","):
+        print(f"graph REALTIME, random agent, {args.realtime_minutes:g} min at 60 ms per tick, scheduling "
+              f"{scheduling}")
+        (rep, s), = graph([0], None, mode="realtime", minutes=args.realtime_minutes, scheduling=scheduling)
+        notes = [e["note"] for e in (rep.get("scheduling") or {}).values() if e.get("note")]
+        print(f"  command latency: median {s['latency_median_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms, "
+              f"max {s.get('latency_max_ms', float('nan')):.2f} ms; late {s['late']:g} of {s['ticks']:g} ticks"
+              + (f"; {'; '.join(notes)}" if notes else ""))
 
 
 if __name__ == "__main__":
