@@ -164,6 +164,25 @@ def test_realtime_mode_paces_on_the_wall_clock_and_logs_command_latency(tmp_path
     asked = sum(1 for m in states if m.position[1] == 0 and m.position[0] < stats["ticks"])  # RALLY ticks played
     assert asked > 50
     assert len(answered) + stats["late"] == asked  # each tick asked was answered in time (with latency) or late
+    # the loop nodes ran under SCHED_FIFO (every thread, read back from /proc) or the report says they could
+    # not; the recorder ran at nice 19
+    sched = report["scheduling"]
+    assert set(sched) == {r.value for r in c.NodeRole}
+    for role in (c.NodeRole.GAME, c.NodeRole.ENCODER, c.NodeRole.AGENT):
+        entry = sched[role.value]
+        assert entry["requested"] == "fifo:10"
+        assert set(entry["threads"]) == {"SCHED_FIFO"} or "asked for SCHED_FIFO" in entry["note"]
+    assert sched[c.NodeRole.RECORDER.value]["nice"] == 19
+    assert "SCHED_FIFO" not in sched[c.NodeRole.RECORDER.value]["threads"]
+
+
+def test_realtime_with_normal_scheduling_leaves_the_nodes_alone(tmp_path):
+    cfg = SessionConfig(seed=3, episodes=None, minutes=0.05)
+    report = run_graph_session(cfg, tmp_path, mode="realtime", progress=False, scheduling="normal")
+    assert report["complete"], report["status"]
+    assert "scheduling" not in report
+    for log in (tmp_path / "logs").iterdir():
+        assert "scheduling:" not in log.read_text()
 
 
 def test_ctrl_c_stops_every_node_and_keeps_a_readable_log(tmp_path):
