@@ -167,8 +167,9 @@ def test_realtime_mode_paces_on_the_wall_clock_and_logs_command_latency(tmp_path
     # the loop nodes ran under SCHED_FIFO (every thread, read back from /proc) or the report says they could
     # not; the recorder ran at nice 19
     sched = report["scheduling"]
-    assert set(sched) == {r.value for r in c.NodeRole}
-    for role in (c.NodeRole.GAME, c.NodeRole.ENCODER, c.NodeRole.AGENT):
+    loop = (c.NodeRole.GAME, c.NodeRole.ENCODER, c.NodeRole.AGENT)
+    assert set(sched) == {r.value for r in loop + (c.NodeRole.RECORDER,)}
+    for role in loop:
         entry = sched[role.value]
         assert entry["requested"] == "fifo:10"
         assert set(entry["threads"]) == {"SCHED_FIFO"} or "asked for SCHED_FIFO" in entry["note"]
