@@ -36,7 +36,7 @@ VIAS = ("in-process", "graph")
 # `audit`; it changes nothing the session does) and `rig report` prints the rates. `--dp-replan change` restores
 # the agent default, `--dp-audit 0` turns the audit off.
 DP_SWEEP_REPLAN = "outcome+4"
-DP_SWEEP_AUDIT = 16
+DP_SWEEP_AUDIT = 32
 
 
 class SweepError(ValueError):
