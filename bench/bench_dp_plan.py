@@ -1,6 +1,7 @@
 """DP planning time: one DPEFE plan, the reference vs the agent's, interleaved (prints figures; not a timed test).
 
     .venv/bin/python bench/bench_dp_plan.py
+    chrt -f 5 .venv/bin/python bench/bench_dp_plan.py     # on a shared machine: ahead of the other processes
 
 The model is learned from a random-agent session (its observation stream, as bench/bench_agents.py
 records it, replayed through a DP agent). For T = 2, 5, 10, 20 one plan is timed from the risk K (already

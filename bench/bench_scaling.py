@@ -2,6 +2,7 @@
 (prints figures, optionally draws them; not a timed test).
 
     .venv/bin/python bench/bench_scaling.py [--repeats 3] [--plot docs/results/scaling.png]
+    chrt -f 5 ...                                  # on a shared machine: ahead of the other processes
 
 1. Cost per tick of an in-process session (rig.loop.run_session, random agent, seed 0, stimulus condition) for
    5 .. 120 simulated minutes: wall and CPU microseconds per tick, median over the repeats (interleaved, so a

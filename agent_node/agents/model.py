@@ -292,19 +292,25 @@ class FactorisedB:
         return slot
 
     def _ball_csr_structure(self):
-        """The CSR structure of BallExpectation's (304 x 305) matrix: per row its successors in slot order, then
-        column 304 (the prior); with, per entry, its source in [flat slot counts..., a] and its row. Rebuilt
-        only when a new successor appeared since the last call."""
+        """The CSR structure of BallExpectation's (304 x 305) matrix: per row its successors in column order,
+        then column 304 (the prior), as a scipy csr_array whose values each BallExpectation supplies; with, per
+        entry, its source in [flat slot counts..., a] and its row. Rebuilt only when a new successor appeared
+        since the last call."""
         if self._csr_cache is None or self._csr_cache[0] != self._succ_version:
+            from scipy.sparse import csr_array  # here, not at import: only DP planning needs it
+
             n = np.array(self._succ_n, dtype=np.intp) + 1  # entries per row: the successors and the prior
             rows = np.repeat(np.arange(N_BALL, dtype=np.intp), n)
             indptr = np.concatenate([[0], np.cumsum(n)])
             slot = np.arange(indptr[-1]) - np.repeat(indptr[:-1], n)  # 0 .. n_b within each row
             last = slot == (n - 1)[rows]  # the prior entry closes each row
             source = np.where(last, N_BALL * self._succ_cap, rows * self._succ_cap + slot)
-            col = np.append(self._succ_col.ravel(), N_BALL)
-            self._csr_cache = (self._succ_version,
-                               (col[source].astype(np.int32), indptr.astype(np.int32), source, rows))
+            col = np.append(self._succ_col.ravel(), N_BALL)[source]
+            order = np.lexsort((col, rows))  # canonical CSR: columns ascending within each row (the prior last)
+            source, col = source[order], col[order]
+            matrix = csr_array((np.zeros(len(col)), col.astype(np.int32), indptr.astype(np.int32)),
+                               shape=(N_BALL, N_BALL + 1))
+            self._csr_cache = (self._succ_version, (matrix, source, rows))
         return self._csr_cache[1]
 
     def ball_successors(self, b: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -414,19 +420,19 @@ class BallExpectation:
     plan (the counts change every tick)."""
 
     def __init__(self, B: FactorisedB) -> None:
-        from scipy.sparse import csr_array  # here, not at import: only DP planning needs it
-
-        indices, indptr, source, rows = B._ball_csr_structure()
+        self._matrix, source, rows = B._ball_csr_structure()
         # entry values: the count of each successor slot, or a for the prior column (index 304 * cap of the
-        # source below), over Z of the entry's row
+        # source), over Z of the entry's row
         numerators = np.append(B._succ_cnt.ravel(), B.prior / N_BALL)
-        data = np.take(numerators, source)
-        data *= np.reciprocal(B.ball_n + B.prior)[rows]
-        self.matrix = csr_array((data, indices, indptr), shape=(N_BALL, N_BALL + 1), copy=False)
+        self.data = np.take(numerators, source)
+        self.data *= np.reciprocal(B.ball_n + B.prior)[rows]
 
     def augmented(self, V_aug: np.ndarray) -> np.ndarray:
         """E[V] from V_aug (305, k) whose last row is the column sum of the first 304 rows."""
-        return self.matrix @ V_aug
+        # the CSR structure is shared by every snapshot of the same counts' structure (building a csr_array
+        # costs more than a product); this snapshot's values go in just before its product
+        self._matrix.data = self.data
+        return self._matrix @ V_aug
 
     def __call__(self, V: np.ndarray) -> np.ndarray:
         return self.augmented(np.vstack([V, V.sum(axis=0, keepdims=True)]))
