@@ -102,7 +102,7 @@ def main() -> None:
         b.set_ylim(0, None)
         b.set_title("one DPEFE plan (2432 states x 3 actions)")
         b.legend(loc="upper left")
-        fig.suptitle("Scaling (bench/bench_scaling.py; shared 2-core VM, figures are noisy)")
+        fig.suptitle("Scaling: cost per tick flat in the session length, plan time linear in T (bench/bench_scaling.py)")
         fig.tight_layout()
         args.plot.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(args.plot, dpi=110)
