@@ -30,8 +30,9 @@ re-writes its tables at once. Then: `rig report DIR`.
 REPORT_HELP = """\
 Read a sweep's folder and write figures (PNG), summary.csv and report.md: box plots of the three metrics in
 minutes 0-5 vs 5-20 beside the biological MCC / HCC / IS groups (Kagan et al. 2022), relative change per group,
-the per-minute regression, Gamma (CFL) and NTE of B, C (DP-5, AIF-1) and CL (CFL), and the summary table
-(mean +- SEM, Wilcoxon signed-rank of the change, Mann-Whitney vs random with Holm correction, N).
+the per-minute regression, Gamma (CFL) and NTE of B, C (DP-5, AIF-1) and CL (CFL), the summary table
+(mean +- SEM, Wilcoxon signed-rank of the change, Mann-Whitney vs random with Holm correction, N), and how often
+the DP groups' re-planning cadence changed an action against every-tick planning (their own audit).
 Non-default --timing / --aggregation write report-<timing>-<aggregation>.md beside the default one.
 """
 
