@@ -35,8 +35,10 @@ def configs(draw):
             continue
         if key == "memory" or key == "horizon":
             params[key] = draw(st.integers(1, 40))
+        elif key == "audit":
+            params[key] = draw(st.integers(0, 64))
         elif key == "replan":
-            params[key] = draw(st.sampled_from(["change", "outcome", "3"]))
+            params[key] = draw(st.sampled_from(["change", "outcome", "outcome+4", "3"]))
         elif key == "pref":
             params[key] = draw(st.sampled_from(["modality", "joint"]))
         elif key == "gamma_rule":
