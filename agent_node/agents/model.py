@@ -237,15 +237,15 @@ class FactorisedB:
         # The ball counts once more, sparse and row by row, for the planner (BallExpectation): a ball state has
         # few successors (<= 8 in a 70-episode session; 1.3 % of the 304 x 304 cells are ever non-zero), so
         # the expectation over P(ball' | ball) is a sparse product plus the prior's rank-one term. Row b keeps
-        # its successors in slots 0.._succ_n[b]-1 of _succ_col / _succ_cnt; unused slots hold column 0 with
-        # count 0, so the slot arrays ARE the data of a fixed-shape CSR matrix (explicit zeros add exactly 0).
+        # its successors in slots 0.._succ_n[b]-1 of _succ_col / _succ_cnt (the slot of b -> b' never moves,
+        # so a count is one increment); _ball_csr_structure maps the slots to a compact CSR.
         self._succ_cap = 8
         self._succ_col = np.zeros((N_BALL, self._succ_cap), dtype=np.int32)
         self._succ_cnt = np.zeros((N_BALL, self._succ_cap))
         self._succ_n = [0] * N_BALL
         self._succ_slot = {}  # b * N_BALL + b' -> slot in row b
         self._succ_version = 0  # bumps when a new successor appears (the CSR structure changes)
-        self._csr_cache = None  # (version, structure) for BallExpectation
+        self._csr_cache = None  # (_succ_version it was built at, (csr_array, source, rows)) for BallExpectation
 
     # -- learning
     @staticmethod
