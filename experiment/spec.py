@@ -27,14 +27,14 @@ PRESETS: Dict[str, dict] = {
 # runner's business (experiment.executors.run_sweep), not the spec's.
 VIAS = ("in-process", "graph")
 # DP-T groups re-plan after every hit / miss, at every rally start and at least every 4 ticks on the current
-# model ('outcome+4'), not on every tick (the dp agent's own default, 'change'), which costs ~3.5x the CPU (DP-20
-# 11.5 vs 3.2 CPU-s per 70-episode session). The plan gives Q(u|s) for every state, so the agent always acts on its
-# current observation; the cadence only decides how stale the model behind that plan may be. Measured with
-# bench/bench_dp_replan.py (every act audited, 3 seeds x DP-2/5/10/20): the argmax action differs from every-tick
-# planning's on <= 1 % of acts with 'outcome+4', ~5 % with 'outcome' alone (docs/experiment.md). Every sweep
-# measures it again on its own sessions: DP groups audit ~1 in DP_SWEEP_AUDIT rally acts (agent parameter
-# `audit`; it changes nothing the session does) and `rig report` prints the rates. `--dp-replan change` restores
-# the agent default, `--dp-audit 0` turns the audit off.
+# model ('outcome+4'), not on every tick (the dp agent's own default, 'change'), which costs ~3.5x the CPU
+# (DP-20 11.5 vs 3.2 CPU-s per 70-episode session). The plan gives Q(u|s) for every state, so the agent always
+# acts on its current observation; the cadence only decides how stale the model behind that plan may be.
+# Measured with bench/bench_dp_replan.py (every act audited, 3 seeds x DP-2/5/10/20): the argmax action differs
+# from every-tick planning's on 0.25-0.36 % of acts with 'outcome+4', 1.2-3.9 % with 'outcome' alone
+# (docs/performance.md). Every sweep measures it again on its own sessions: DP groups audit ~1 in DP_SWEEP_AUDIT
+# rally acts (agent parameter `audit`; it changes nothing the session does) and `rig report` prints the rates.
+# `--dp-replan change` restores the agent default, `--dp-audit 0` turns the audit off.
 DP_SWEEP_REPLAN = "outcome+4"
 DP_SWEEP_AUDIT = 32
 
