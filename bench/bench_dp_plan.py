@@ -61,7 +61,8 @@ def main(repeats: int = 31) -> None:
         "sparse": lambda T: dpefe_plan_factorised(K, B, T),
     }
     names = list(variants)
-    print(f"{'T':>3s} " + " ".join(f"{n + ' ms':>12s}" for n in names) + f" {'ref/sparse':>11s} {'max |dG| sparse':>16s}")
+    print(f"{'T':>3s} " + " ".join(f"{n + ' ms':>12s}" for n in names)
+          + f" {'ref/sparse':>11s} {'max |dG| sparse':>16s}")
     for T in (2, 5, 10, 20):
         times = {n: [] for n in names}
         for rep in range(repeats):

@@ -2,7 +2,8 @@
 (prints figures; not a timed test). This is how the sweep's default cadence was chosen (experiment/spec.py
 DP_SWEEP_REPLAN); the sweep itself then measures it on its own sessions (the agent's `audit`; `rig report`).
 
-    .venv/bin/python bench/bench_dp_replan.py [--seeds 3] [--horizons 2,5,10,20] [--policies outcome,outcome+4,outcome+8]
+    .venv/bin/python bench/bench_dp_replan.py [--seeds 3] [--horizons 2,5,10,20]
+                                              [--policies outcome,outcome+4,outcome+8]
 
 Each session is the sweep's (70 episodes, stimulus condition, in-process) with the DP agent's audit on every
 rally act (audit = 1): on each act the agent also plans from its current model, as the every-tick default

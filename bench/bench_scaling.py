@@ -32,7 +32,8 @@ HORIZONS = (1, 2, 5, 10, 20, 30, 40)
 
 def per_tick(minutes: float):
     t0, c0 = time.perf_counter(), time.process_time()
-    r = run_session(SessionConfig(seed=0, episodes=None, minutes=float(minutes), cap_minutes=max(120.0, float(minutes))))
+    r = run_session(SessionConfig(seed=0, episodes=None, minutes=float(minutes),
+                                  cap_minutes=max(120.0, float(minutes))))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return r.ticks, 1e6 * wall / r.ticks, 1e6 * cpu / r.ticks
 
