@@ -62,7 +62,7 @@ def _version_text() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from agent_node.agents import AGENTS
-    from rig_interfaces.config import DEFAULT_EXTERNAL_NODE, EXTERNAL_AGENT
+    from rig_interfaces.config import CL_AGENT, DEFAULT_EXTERNAL_NODE, EXTERNAL_AGENT
     from rig_interfaces.contract import CONDITIONS, Condition
     from stim_encoder.encoding import RIG_MAXIMA
 
@@ -82,9 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="simulated minutes to play instead (the rig's protocol, e.g. 20)")
     run.add_argument("--seed", type=non_negative_int, default=0, help="session seed; every random stream derives "
                                                                       "from it (default 0)")
-    run.add_argument("--agent", default="random", choices=sorted(AGENTS) + [EXTERNAL_AGENT],
-                     help="who plays (default random); external: a node you start yourself, e.g. a hardware or "
-                          "neuron bridge (docs/bridge.md): `rig run` prints the environment it needs")
+    run.add_argument("--agent", default="random", choices=sorted(AGENTS) + [CL_AGENT, EXTERNAL_AGENT],
+                     help="who plays (default random); cl: the bridge to Cortical Labs' CL API, on cl-sdk's "
+                          "simulator or a CL1 (docs/cl_bridge.md; needs `make setup-cl`), its settings given "
+                          "with --agent-param (e.g. source=culture); external: a node you start yourself, e.g. "
+                          "a hardware or neuron bridge (docs/bridge.md): `rig run` prints the environment it needs")
     run.add_argument("--external-node", default=DEFAULT_EXTERNAL_NODE, metavar="NAME",
                      help=f"--agent external: the ROS node name the outside agent uses (default "
                           f"{DEFAULT_EXTERNAL_NODE}); any other publisher is foreign")
@@ -108,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true",
                      help="tick on the wall clock at the rig's pace (60 ms/tick) instead of LOCKSTEP; "
                           "late commands count as stay")
+    run.add_argument("--scheduling", choices=("realtime", "normal"), default="realtime",
+                     help="REALTIME only: 'realtime' (default) runs the game, encoder and agent under SCHED_FIFO where "
+                          "the system permits it (a one-line note in the logs and metrics.json where not) and the "
+                          "recorder at nice 19; 'normal' leaves every node at the default scheduling")
     run.add_argument("--lockstep-timeout", type=positive_float, default=10.0, metavar="S",
                      help="LOCKSTEP: wall seconds to wait for a command before the paddle stays (default 10)")
     run.add_argument("--in-process", action="store_true",
@@ -164,9 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args) -> int:
-    from agent_node.agents import typed_agent_param
     from rig.session import exit_code, run_graph_session, run_inprocess_session, summary_text
-    from rig_interfaces.config import SessionConfig
+    from rig_interfaces.config import CL_AGENT, SessionConfig, typed_player_param
     from stim_encoder.encoding import SafetyEnvelope
 
     def fail(text: str):
@@ -177,7 +182,7 @@ def cmd_run(args) -> int:
     try:
         if args.agent == EXTERNAL_AGENT and args.agent_param:
             fail("--agent-param is for the rig's own agents; an external agent is configured outside the rig")
-        params = {key: typed_agent_param(args.agent, key, value) for key, value in args.agent_param}
+        params = {key: typed_player_param(args.agent, key, value) for key, value in args.agent_param}
         for flag, key, agent in (("--horizon", "horizon", "dp"), ("--memory", "memory", "cfl")):
             if getattr(args, key) is not None:
                 if args.agent != agent:
@@ -187,6 +192,8 @@ def cmd_run(args) -> int:
         external = args.agent == EXTERNAL_AGENT
         if external and args.in_process:
             fail("--agent external plays outside the rig: it needs the graph; drop --in-process")
+        if args.agent == CL_AGENT and args.in_process:
+            fail("--agent cl plays through the graph, in its own Python >= 3.12 process; drop --in-process")
         cfg = SessionConfig(seed=args.seed, agent=args.agent, agent_params=params, condition=args.condition,
                             episodes=args.episodes if args.episodes or args.minutes else 70,
                             minutes=args.minutes, envelope=envelope,
@@ -194,6 +201,13 @@ def cmd_run(args) -> int:
                             switches=profile_switches(args))
     except ValueError as exc:
         fail(str(exc))
+    if args.agent == CL_AGENT:  # before any node starts: is there a Python with cl-sdk?
+        from rig.cl_python import ClUnavailable, cl_python
+
+        try:
+            cl_python()
+        except ClUnavailable as exc:
+            fail(str(exc))
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.agent}-s{args.seed}"
     try:  # refuse an unwritable folder before any node starts
         out.mkdir(parents=True, exist_ok=True)
@@ -212,8 +226,9 @@ def cmd_run(args) -> int:
             report = run_graph_session(cfg, out, mode="realtime" if args.realtime else "lockstep",
                                        progress=False if args.no_progress else None, domain_id=args.domain_id,
                                        lockstep_timeout_s=args.lockstep_timeout, strict=args.strict,
+                                       scheduling=args.scheduling,
                                        startup_timeout_s=args.startup_timeout or (
-                                           120.0 if args.agent == EXTERNAL_AGENT else 30.0))
+                                           120.0 if args.agent == EXTERNAL_AGENT else 60.0 if args.agent == CL_AGENT else 30.0))
     except DomainBusy as exc:
         fail(str(exc))
     except OSError as exc:  # e.g. the disk filled up: every node has been stopped by then
@@ -259,6 +274,9 @@ def cmd_analyze(args) -> int:
         plot_rally_lengths(log.episodes, str(plot), timing=args.timing, title=title)
         diag_plot = plot_agent_diagnostics(log.diagnostics_per_episode, log.episodes, str(agent_plot),
                                            timing=args.timing, title=f"{title}: agent diagnostics")
+    neural_plot = None
+    if log.neural is not None:  # a bridged session: firing rates by region beside the game
+        neural_plot = _plot_neural(log, args.mcap.with_name(f"{stem}_neural.png"), title)
     if args.json:
         print(json.dumps({"metrics": metrics, "message_counts": log.counts, "complete_file": log.complete_file,
                           "file": log.check._asdict(), "undecodable": log.undecodable,
@@ -279,7 +297,29 @@ def cmd_analyze(args) -> int:
     print(format_metrics(metrics))
     if log.episodes:
         print(f"plot: {plot}" + (f"\nagent diagnostics (Gamma, NTE of B / C / CL): {diag_plot}" if diag_plot else ""))
+    if neural_plot:
+        print(f"neural activity (firing rate by region, {log.neural.pulses_delivered} pulses delivered): "
+              f"{neural_plot}")
     return 0
+
+
+def _plot_neural(log, path: Path, title: str) -> Optional[Path]:
+    """The bridge's regions (from the session's layout setting, else the default layout) and their rates."""
+    from cl_bridge.layout import LayoutError, load_layout
+    from recorder.neural import plot_bridge_activity
+
+    params = log.config.get("agent_params") or {}
+    try:
+        layout = load_layout(params.get("layout") or None if isinstance(params, dict) else None)
+    except LayoutError as exc:
+        print(f"rig analyze: warning: no neural plot: {exc}", file=sys.stderr)
+        return None
+    regions = {"motor up": layout.motor["up"], "motor down": layout.motor["down"],
+               "sensory s0-s7": [ch for e, chs in layout.electrodes.items() if e.startswith("s") for ch in chs],
+               "proprioceptive p0-p7": [ch for e, chs in layout.electrodes.items() if e.startswith("p")
+                                        for ch in chs]}
+    plot_bridge_activity(log.neural, regions, log.episodes, str(path), title=f"{title}: the culture")
+    return path
 
 
 def _run_node(module: str, params: dict, domain_id: Optional[int], label: str) -> int:
@@ -360,7 +400,8 @@ def cmd_info(args) -> int:
     print("\ntopics:")
     for topic, (type_name, _) in c.TOPIC_TYPES.items():
         print(f"  {topic:<20}{type_name}")
-    print(f"\nagents: {', '.join(sorted(AGENTS))}\nconditions: {', '.join(c.CONDITIONS)}")
+    print(f"\nagents: {', '.join(sorted(AGENTS))}, cl (the CL-API bridge), external"
+          f"\nconditions: {', '.join(c.CONDITIONS)}")
     print(f"DDS: rmw_fastrtps_cpp, loopback profile {PROFILE}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, "
           f"a free ROS_DOMAIN_ID per run")
     return 0

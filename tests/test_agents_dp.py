@@ -202,3 +202,137 @@ def test_the_fused_expected_efe_equals_the_generic_softmax_on_any_number_of_acti
         for precision in (0.0, 1.0, 7.5):
             want = np.sum(action_distribution(G, precision, axis=0) * G, axis=0)
             np.testing.assert_allclose(expected_efe(G, precision), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("pref", ["modality", "joint"])
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("T", [1, 2, 5, 10, 20])
+def test_the_agents_plan_on_the_sparse_counts_equals_the_reference_plan(T, seed, pref):
+    """dpefe_plan_factorised (sparse ball counts, softmax relative to STAY; what DpAgent runs) equals the first
+    implementation on the dense ball matrix, at 1e-9, for any plan precision."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_factorised, dpefe_plan_reference, risk_all_states
+    B, prefs = learned_model(seed, pref)
+    Bb, Bp = B.ball_matrix(), B.paddle_matrix()
+    K = risk_all_states(B, prefs, Bb, Bp)
+    for precision in (1.0, 0.0, 0.3, 4.0):
+        G_ref, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T, precision)
+        np.testing.assert_allclose(dpefe_plan_factorised(K, B, T, precision), G_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_the_plan_is_exact_where_the_softmax_relative_to_stay_would_overflow():
+    """Where an action's EFE is > 709 nats below STAY's, exp(G_STAY - G_u) overflows: the plan must notice and
+    still equal the reference (the softmax relative to each state's minimum)."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_factorised, dpefe_plan_reference, risk_all_states
+    B, prefs = learned_model(0)
+    Bb, Bp = B.ball_matrix(), B.paddle_matrix()
+    K = risk_all_states(B, prefs, Bb, Bp)
+    K[2, ::7] += 2000.0  # STAY is very costly in every 7th state
+    with np.errstate(over="ignore"):
+        assert not np.isfinite(np.exp(K[2] - K[0])).all()  # the premise: the fast softmax would overflow
+    for precision in (1.0, 4.0):
+        G_ref, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), 5, precision)
+        G = dpefe_plan_factorised(K, B, 5, precision)
+        assert np.isfinite(G).all()
+        np.testing.assert_allclose(G, G_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_the_sparse_ball_counts_follow_the_dense_counts_even_past_eight_successors():
+    """FactorisedB keeps each ball state's successors as it learns; the sparse expectation equals the dense
+    (304 x 304) product, also once a row has more successors than its first 8 slots (the slots double)."""
+    from agent_node.agents.model import N_BALL, BallExpectation, FactorisedB
+    B, _ = learned_model(2)
+    rng = np.random.default_rng(5)
+    for b2 in rng.choice(N_BALL, size=30, replace=False):  # ball state 17 gets 30+ different successors
+        for _ in range(int(rng.integers(1, 4))):
+            B.update(17 * 8 + 3, 0, int(b2) * 8 + 3)
+    for b in range(N_BALL):
+        cols, counts = B.ball_successors(b)
+        assert sorted(cols.tolist()) == np.flatnonzero(B.ball[b]).tolist()
+        np.testing.assert_array_equal(counts, B.ball[b, cols])
+    assert len(B.ball_successors(17)[0]) >= 30
+    V = rng.normal(size=(N_BALL, 8)) * 50
+    np.testing.assert_allclose(BallExpectation(B)(V), B.ball_matrix() @ V, rtol=1e-12, atol=1e-12)
+    v = rng.normal(size=N_BALL * 8)
+    np.testing.assert_allclose(B.expect_next_sparse(v), B.expect_next(v), rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ re-planning cadence and audit
+def wandering_stream(seed, n=400):
+    """Observations of a ball drifting across the field, with a hit or miss every 50 acts."""
+    rng = np.random.default_rng(seed)
+    bx, by, p = 10, 3, 4
+    for k in range(n):
+        yield Observation(bx, by, p)
+        if k % 50 == 49:
+            yield "hit" if rng.random() < 0.5 else "miss"
+        bx = int(np.clip(bx + rng.integers(-1, 2), 0, 37))
+        by = int(np.clip(by + rng.integers(-1, 2), 0, 7))
+        p = int(np.clip(p + rng.integers(-1, 2), 0, 7))
+
+
+def test_disagrees_compares_argmax_actions_with_ties():
+    from agent_node.agents.dpefe import disagrees
+    assert not disagrees(np.array([0.5, 0.3, 0.2]), np.array([0.6, 0.3, 0.1]))
+    assert disagrees(np.array([0.5, 0.3, 0.2]), np.array([0.3, 0.6, 0.1]))
+    assert not disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.45, 0.45, 0.1]))  # tie: the first is a maximiser
+    assert not disagrees(np.array([0.2, 0.5, 0.3]), np.array([0.45, 0.45, 0.1]))
+    assert disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.3, 0.6, 0.1]))  # np.argmax picks UP, fresh says DOWN
+
+
+@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "change"])
+def test_the_audit_counts_the_acts_an_independent_every_tick_plan_disagrees_with(replan):
+    """Known answer: after every act the test plans from the agent's current model with the reference code on
+    the dense ball matrix and counts the acts whose argmax differs; the agent's audit (every act) must count
+    the same. Every-tick planning ('change') disagrees with itself on no act; 'outcome' does on some here."""
+    from agent_node.agents.model import FactorisedB, dpefe_plan_reference, risk_all_states
+    agent = make_agent("dp", horizon=3, replan=replan, audit=1)
+    agent.reset(np.random.default_rng(7))
+    acts = disagreed = 0
+    for item in wandering_stream(1):
+        if isinstance(item, str):
+            agent.learn(item)
+            continue
+        agent.act(item)
+        acts += 1
+        Bb, Bp = agent.B.ball_matrix(), agent.B.paddle_matrix()
+        K = risk_all_states(agent.B, agent.prefs, Bb, Bp)
+        G, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), 3)
+        p_fresh = softmax(-G[:, item.index])
+        if p_fresh[int(np.argmax(agent._p))] < p_fresh.max() - 1e-12:
+            disagreed += 1
+    d = agent.diagnostics()
+    assert (d["replan_audits"], d["replan_disagreements"]) == (acts, disagreed)
+    if replan == "change":
+        assert disagreed == 0
+    if replan == "outcome":
+        assert disagreed > 0  # the premise: a stale plan does change some actions on this stream
+
+
+def test_the_audit_samples_about_one_act_in_A_and_changes_nothing_the_session_does():
+    from rig.loop import run_session
+    from rig_interfaces.config import SessionConfig
+    runs = {a: run_session(SessionConfig(seed=3, agent="dp", episodes=8,
+                                         agent_params={"horizon": 2, "replan": "outcome+4", "audit": a}))
+            for a in (0, 1, 16)}
+    assert runs[0].actions == runs[1].actions == runs[16].actions
+    assert [e.hits for e in runs[0].episodes] == [e.hits for e in runs[16].episodes]
+    acts = runs[1].diagnostics[-1]["replan_audits"]
+    assert runs[0].diagnostics[-1]["replan_audits"] == 0
+    assert abs(runs[16].diagnostics[-1]["replan_audits"] - acts / 16) <= 3
+
+
+def test_replan_outcome_plus_n_replans_at_outcomes_and_every_n_ticks():
+    agent = make_agent("dp", horizon=2, replan="outcome+3")
+    assert agent.replan == "outcome+3"
+    agent.reset(np.random.default_rng(0))
+    plans = []
+    for k in range(10):
+        agent.act(Observation(10 + k, 3, 4))
+        plans.append(agent.plans)
+    assert plans == [1, 1, 1, 2, 2, 2, 3, 3, 3, 4]  # the rally's first act, then every 3 ticks
+    agent.learn("hit")  # C changed: the next act re-plans at once
+    agent.act(Observation(30, 3, 4))
+    assert agent.plans == 5
+    for bad in ("outcome+0", "outcome+x", "sometimes+2"):
+        with pytest.raises(ValueError, match="replan must be"):
+            make_agent("dp", replan=bad)

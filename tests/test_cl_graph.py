@@ -1,0 +1,149 @@
+"""`rig run --agent cl`: the CL-API bridge in its own Python >= 3.12 process plays real graph sessions on
+cl-sdk's simulator, with both data sources, and its death is reported clearly."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.usefixtures("graph_ok")
+
+
+@pytest.fixture(scope="module")
+def cl_ok():
+    from rig.cl_python import ClUnavailable, cl_python
+
+    try:
+        cl_python()
+    except ClUnavailable as exc:
+        pytest.skip(f"the CL bridge needs a Python >= 3.12 with cl-sdk: {exc}")
+
+
+def rig_run(out, *extra, timeout=600):
+    # a generous lockstep timeout: on a loaded machine a stalled tick would be played as 'stay' and change the
+    # session; here every tick must be answered by the bridge
+    return subprocess.run([sys.executable, "-m", "rig.cli", "run", "--agent", "cl", "--no-progress",
+                           "--lockstep-timeout", "60", "--out", str(out), *extra], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def metrics_of(out):
+    return json.loads((out / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize("source", ["noise", "culture"])
+def test_a_bridged_session_is_complete_and_logs_the_neural_side(tmp_path, cl_ok, source):
+    run = rig_run(tmp_path / source, "--minutes", "0.5", "--agent-param", f"source={source}")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "COMPLETE" in run.stdout and "CONTAMINATED" not in run.stdout
+    m = metrics_of(tmp_path / source)
+    counts = m["message_counts"]
+    assert m["config"]["agent"] == "cl" and m["config"]["agent_params"].get("source", "noise") == source
+    assert counts["/paddle/cmd"] > 100  # 500 ticks, less 162 of waiting after each miss
+    assert counts["/bridge/spikes"] >= counts["/paddle/cmd"]  # one window per answered tick at least
+    assert counts["/bridge/stim"] > 0
+    assert m["game_end_statistics"]["timeouts"] == 0
+
+
+def neural_record(mcap):
+    """Every command and every window's spike counts, by stamp, as the log holds them."""
+    from recorder.mcap_io import read_messages
+
+    out = []
+    for rec in read_messages(str(mcap), ["/paddle/cmd", "/bridge/spikes"]):
+        stamp = (rec.message.header.stamp.sec, rec.message.header.stamp.nanosec)
+        value = rec.message.twist.linear.y if rec.topic == "/paddle/cmd" else tuple(rec.message.position)
+        out.append((rec.topic, stamp, value))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("source", ["noise", "culture"])
+def test_the_same_seed_gives_the_same_session_through_the_bridge(tmp_path, cl_ok, source):
+    records = []
+    for name in ("a", "b"):
+        run = rig_run(tmp_path / name, "--minutes", "0.3", "--seed", "4", "--agent-param", f"source={source}")
+        assert run.returncode == 0, run.stdout + run.stderr
+        records.append(neural_record(tmp_path / name / "session.mcap"))
+    assert len(records[0]) > 200 and records[0] == records[1]
+    other = rig_run(tmp_path / "c", "--minutes", "0.3", "--seed", "5", "--agent-param", f"source={source}")
+    assert other.returncode == 0 and neural_record(tmp_path / "c" / "session.mcap") != records[0]
+
+
+def test_sigkill_of_the_bridge_is_reported_and_the_log_closed(tmp_path, cl_ok):
+    out = tmp_path / "killed"
+    rig = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--agent", "cl", "--minutes", "5",
+                            "--no-progress", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120
+    bridge = None
+    while time.monotonic() < deadline and bridge is None:
+        time.sleep(0.5)
+        ps = subprocess.run(["pgrep", "-f", "cl_bridge.node"], capture_output=True, text=True).stdout.split()
+        mine = [int(p) for p in ps if _parent_chain_has(int(p), rig.pid)]
+        log = out / "logs" / "pong_game.log"
+        if mine and log.exists() and (out / "session.mcap").exists():
+            time.sleep(3)  # let it play a little
+            bridge = mine[0]
+    assert bridge is not None, "the bridge never started"
+    os.kill(bridge, signal.SIGKILL)
+    text, _ = rig.communicate(timeout=120)
+    assert rig.returncode == 2, text
+    assert "agent died with exit code -9" in text and "INCOMPLETE" in text
+    check = subprocess.run([sys.executable, "-m", "rig.cli", "analyze", str(out / "session.mcap")], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def _parent_chain_has(pid: int, ancestor: int) -> bool:
+    while pid > 1:
+        if pid == ancestor:
+            return True
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                pid = int(f.read().rsplit(")", 1)[1].split()[1])
+        except OSError:
+            return False
+    return False
+
+
+def test_hostile_frames_never_crash_the_bridge_nor_pass_as_clean(tmp_path, cl_ok):
+    """Malformed, garbage, far-over-the-envelope and forged frames (ticks far ahead, in the past, extra hit
+    bursts): the bridge lives, refuses and counts them, and the session is CONTAMINATED."""
+    from rig.session import exit_code, run_graph_session
+    from rig_interfaces.config import SessionConfig
+    from rig_interfaces.dds import lease_domain, loopback_env
+
+    rogue = {}
+
+    def on_started(pids):
+        rogue["proc"] = subprocess.Popen([sys.executable, str(ROOT / "tests" / "rogue_publisher.py"),
+                                          "flood,garbage,loud-frames,forged-frames"], env=rogue["env"], cwd=ROOT,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    with lease_domain() as lease:
+        domain = lease.domain_id
+        rogue["env"] = dict(loopback_env(domain), PYTHONPATH=str(ROOT))
+    cfg = SessionConfig(agent="cl", agent_params={"source": "culture"}, seed=2, episodes=None, minutes=0.4)
+    try:
+        report = run_graph_session(cfg, tmp_path, progress=False, domain_id=domain, on_started=on_started,
+                                   lockstep_timeout_s=60)
+    finally:
+        proc = rogue.get("proc")
+        alive = proc is not None and proc.poll() is None
+        if proc is not None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=10)
+    assert alive, "the rogue died, so the attack never happened"
+    logs = "".join(p.read_text() for p in (tmp_path / "logs").glob("*.log"))
+    assert "Traceback" not in logs
+    assert all(code == 0 for code in report["exit_codes"].values()), report["exit_codes"]
+    assert report["verdict"] == "CONTAMINATED" and exit_code(report) == 3
+    bridge = report["bad_input"]["agent"]
+    assert bridge["malformed_frames"] > 0 and bridge["refused_frames"] > 0  # the flood, the loud frames
+    assert bridge["frames_too_far_ahead"] > 0 and bridge["unplayable_frames"] > 0  # the forged ticks
+    assert report["message_counts"]["/paddle/cmd"] > 100  # and it kept playing
