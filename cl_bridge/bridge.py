@@ -98,3 +98,12 @@ class ClBridge:
                 motor = decode_motor(counts, self.layout)
         skipped = dict(self.scheduler.skipped - skipped_before)
         return BridgeStep(motor, given, refused, counts, skipped)
+
+    def answer_unplanned(self, frame: Frame, read_ts: int) -> BridgeStep:
+        """A frame the scheduler cannot plan (its tick is behind one already planned: a forged frame from ahead
+        got there first, or a second answer frame of a tick): nothing is stimulated, but an answered frame is
+        still answered from its window, so that no frame on the topic can stall the game."""
+        if FrameKind(frame.kind) not in ANSWERED:
+            return BridgeStep(None, [], {}, None)
+        counts = check_spike_counts(self.device.read_spike_counts(read_ts, self.device.frames_per_window))
+        return BridgeStep(decode_motor(counts, self.layout), [], {}, counts)

@@ -19,7 +19,7 @@ import math
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
 
-from cl_bridge.bridge import ClBridge
+from cl_bridge.bridge import ANSWERED, BridgeStep, ClBridge
 from cl_bridge.layout import load_layout
 from rig_interfaces import contract as c
 from rig_interfaces.config import bridge_settings
@@ -38,12 +38,13 @@ class ClBridgeNode(LifecycleNode):
         self.layout = load_layout(self.settings.layout or None)
         self.realtime = self.declare_parameter("mode", "lockstep").value == "realtime"
         self.sim_clock = c.SimClock(self.cfg.tick_s)
-        # the furthest a frame may lie ahead of the last one: the longest silence of a session (the wait after a
-        # miss) and a second. A forged frame further ahead would make the device read (generate) that whole
-        # gap and push every later frame into the past.
+        # the furthest a frame may lie ahead of the last frame answered as planned: the longest silence of a
+        # session (the wait after a miss) and a second. A forged frame further ahead would make the device read
+        # (generate) that whole gap and push every later frame into the past; counted from the answered stream
+        # (not from any frame seen), forged frames cannot walk the bound forward.
         wait_s = self.cfg.stimulation.miss_wait_s(self.cfg.condition)
         self.max_ticks_ahead = int(math.ceil((wait_s + 1.0) / self.cfg.tick_s))
-        self.last_tick = 0
+        self.last_answered = 0
         self.finished = Future()  # never completes: the orchestrator stops this node
         self.bad_input, self.refused_pulses, self.skipped_pulses = {}, {}, {}
         self.device, self.bridge, self.active = None, None, False
@@ -126,9 +127,9 @@ class ClBridgeNode(LifecycleNode):
         except c.MalformedMessage as exc:
             counted_warning(self, self.bad_input, "malformed_frames", f"ignored stimulation frame: {exc}")
             return
-        if frame.tick > self.last_tick + self.max_ticks_ahead:
+        if frame.tick > self.last_answered + self.max_ticks_ahead:
             counted_warning(self, self.bad_input, "frames_too_far_ahead",
-                            f"ignored a frame for tick {frame.tick}: the last was {self.last_tick}")
+                            f"ignored a frame for tick {frame.tick}: the last answered was {self.last_answered}")
             return
         reason = self.cfg.envelope.violation(frame)
         if reason is not None:  # the rig's own envelope first, then every pulse against the CL limits
@@ -141,11 +142,22 @@ class ClBridgeNode(LifecycleNode):
                                             read_ts=self.device.latest_window_start())
             else:  # LOCKSTEP on the simulator's accelerated time: tick k's window is origin + k * 1500 frames
                 step = self.bridge.on_frame(frame, self.device.window_start(frame.tick))
-        except ValueError as exc:  # a tick gone back, a second sensory frame of one tick: nothing is delivered
-            counted_warning(self, self.bad_input, "unplayable_frames", f"ignored stimulation frame: {exc}")
-            return
-        self.last_tick = max(self.last_tick, frame.tick)
+        except ValueError as exc:  # a tick gone back, a second sensory frame of one tick: nothing is delivered,
+            # but an answered frame is answered (from its window, or 'stay' if the device no longer has it)
+            counted_warning(self, self.bad_input, "unplayable_frames", f"stimulation not given: {exc}")
+            step = self._answer_unplanned(frame)
+        else:
+            if frame.kind in ANSWERED:
+                self.last_answered = max(self.last_answered, frame.tick)
         self._publish(step, frame.kind, msg.header.stamp)
+
+    def _answer_unplanned(self, frame):
+        read_ts = self.device.latest_window_start() if self.realtime else self.device.window_start(frame.tick)
+        try:
+            return self.bridge.answer_unplanned(frame, read_ts)
+        except Exception as exc:  # e.g. a window older than the device's buffer
+            counted_warning(self, self.bad_input, "unread_windows", f"window not readable, answered stay: {exc}")
+            return BridgeStep(0.0 if frame.kind in ANSWERED else None, [], {}, None)
 
     def _publish(self, step, kind: FrameKind, stamp) -> None:
         for reason, n in step.refused.items():

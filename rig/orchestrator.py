@@ -305,6 +305,7 @@ def _run_graph(cfg, out_dir, mode, domain_id, progress, startup_timeout_s, dds_p
                 for sig in (signal.SIGTERM, signal.SIGHUP):
                     signal.signal(sig, signal.SIG_IGN)
             codes = _shut_down(children, complete)
+            _end_leftovers()
             remove_dead_segments(shared_memory_segments() - segments_before)
             bar.close()
     done = {n: ch.latest(Status.DONE) for n, ch in children.items()}
@@ -332,6 +333,41 @@ def _scheduling_report(children: Dict[str, _Child], requests: Dict[str, str]) ->
                              f"see {ch.log_path}")
         out[name] = entry
     return out
+
+
+def marked_processes(parent_pid: int) -> List[int]:
+    """Live processes whose environment carries this orchestrator's mark (RIG_PARENT_PID): the nodes it started
+    and whatever they started in turn (cl-sdk's simulator runs in a session of its own, so a SIGKILLed bridge
+    leaves it behind, still running)."""
+    mark = f"{PARENT_ENV}={parent_pid}".encode()
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{entry}/environ", "rb") as f:
+                if mark in f.read().split(b"\0"):
+                    found.append(int(entry))
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+    return found
+
+
+def _end_leftovers(grace_s: float = 3.0) -> None:
+    """After the shutdown: SIGTERM, then SIGKILL, whatever this session's processes left running."""
+    deadline = time.monotonic() + grace_s
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        pids = marked_processes(os.getpid())
+        for pid in pids:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        while pids and time.monotonic() < deadline:
+            time.sleep(0.1)
+            pids = marked_processes(os.getpid())
+        if not pids:
+            return
 
 
 def _shut_down(children: Dict[str, _Child], complete: bool) -> Dict[str, Optional[int]]:

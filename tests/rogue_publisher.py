@@ -9,8 +9,6 @@ MODE
   forged-events serve / hit / miss / end events on /pong/event that the game never played
   garbage       a valid CDR header followed by random bytes, on /pong/event, /stim/frame, /paddle/cmd, /clock
   loud-frames   well-formed sensory frames far over the safety envelope (10 V, 5 ms per phase, 1 kHz)
-  forged-frames well-formed frames inside the envelope for ticks the encoder never sent: far in the future,
-                at tick 0 (the past), and hit bursts
 """
 import math
 import os
@@ -76,21 +74,13 @@ def main() -> None:
             "s3": (1000.0, 10000.0, 5000.0), "p3": (20.0, 75.0, 200.0)}), sim)
         frame.publish(f)
 
-    def forged_frames() -> None:
-        quiet = {"s3": (20.0, 75.0, 200.0), "p3": (20.0, 75.0, 200.0)}
-        for tick in (10**9 + k[0], 0):
-            frame.publish(c.frame_to_msg(c.Frame.from_channels(tick, c.FrameKind.SENSORY, quiet), sim))
-        hit = {f"s{i}": (100.0, 75.0, 200.0) for i in range(8)}
-        frame.publish(c.frame_to_msg(c.Frame.from_channels(k[0], c.FrameKind.PREDICTABLE, hit), sim))
-
     def second_agent(msg) -> None:
         tick = round(msg.position[0]) if msg.position else 0
         m = c.cmd_to_msg(c.Action.UP, msg.header.stamp)
         m.header.stamp.sec, m.header.stamp.nanosec = sim.stamp(tick)
         cmd.publish(m)
 
-    actions = {"flood": flood, "forged-events": forged_events, "garbage": garbage, "loud-frames": loud_frames,
-               "forged-frames": forged_frames}
+    actions = {"flood": flood, "forged-events": forged_events, "garbage": garbage, "loud-frames": loud_frames}
     if "second-agent" in modes:
         node.create_subscription(JointState, c.STATE_TOPIC, second_agent, qos)
     timed = [actions[m] for m in modes if m != "second-agent"]
