@@ -10,7 +10,8 @@ rally act (audit = 1): on each act the agent also plans from its current model, 
 ('change') would, and counts the acts whose argmax action is not an argmax of that fresh plan
 (agent_node/agents/dpefe.py). The audit changes nothing the session does, so the figure is the cadence's own,
 on its own trajectory. Printed per horizon and policy: disagreements / audited acts pooled over the seeds, the
-range over seeds, and the CPU seconds per session (audit included: about every-tick planning's cost).
+range over seeds, then the cadence's own cost from the same sessions played again without the audit: plans per
+rally act and CPU seconds per session.
 """
 from __future__ import annotations
 
@@ -22,17 +23,24 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from agent_node.agents import make_agent  # noqa: E402
 from rig.loop import run_session  # noqa: E402
 from rig_interfaces.config import SessionConfig  # noqa: E402
 
 
 def audit_session(horizon: int, replan: str, seed: int, episodes: int = 70):
-    """(audited acts, disagreements, CPU s) of one sweep-like DP session with audit = 1."""
+    """(audited acts, disagreements) of one sweep-like DP session with audit = 1, then (plans per act, CPU s) of
+    the same session without the audit (it plays identically: the audit changes nothing)."""
+    cfg = SessionConfig(seed=seed, agent="dp", episodes=episodes,
+                        agent_params={"horizon": horizon, "replan": replan, "audit": 1})
+    last = run_session(cfg).diagnostics[-1]
+    plain = SessionConfig(seed=seed, agent="dp", episodes=episodes,
+                          agent_params={"horizon": horizon, "replan": replan})
+    agent = make_agent("dp", **plain.agent_params)
     c0 = time.process_time()
-    r = run_session(SessionConfig(seed=seed, agent="dp", episodes=episodes,
-                                  agent_params={"horizon": horizon, "replan": replan, "audit": 1}))
-    last = r.diagnostics[-1]
-    return int(last["replan_audits"]), int(last["replan_disagreements"]), time.process_time() - c0
+    run_session(plain, agent=agent)
+    cpu = time.process_time() - c0
+    return int(last["replan_audits"]), int(last["replan_disagreements"]), agent.plans / max(agent._acts, 1), cpu
 
 
 def main() -> None:
@@ -44,14 +52,16 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=70)
     args = ap.parse_args()
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    print(f"{'group':>6s} {'replan':>10s} {'disagree / audited':>20s} {'rate':>7s} {'per seed':>14s} {'cpu s':>6s}")
+    print(f"{'group':>6s} {'replan':>28s} {'disagree / audited':>20s} {'rate':>7s} {'per seed':>14s} "
+          f"{'plans/act':>9s} {'cpu s':>6s}")
     for T in (int(t) for t in args.horizons.split(",")):
         for policy in args.policies.split(","):
             rows = [audit_session(T, policy, s, args.episodes) for s in seeds]
             n, k = sum(r[0] for r in rows), sum(r[1] for r in rows)
             rates = [100.0 * r[1] / r[0] for r in rows]
-            print(f"{'DP-' + str(T):>6s} {policy:>10s} {k:>9d} / {n:<8d} {100.0 * k / n:6.2f}% "
-                  f"{min(rates):5.2f}-{max(rates):5.2f} % {sum(r[2] for r in rows) / len(rows):6.1f}", flush=True)
+            print(f"{'DP-' + str(T):>6s} {policy:>28s} {k:>9d} / {n:<8d} {100.0 * k / n:6.2f}% "
+                  f"{min(rates):5.2f}-{max(rates):5.2f} % {sum(r[2] for r in rows) / len(rows):9.3f} "
+                  f"{sum(r[3] for r in rows) / len(rows):6.2f}", flush=True)
 
 
 if __name__ == "__main__":

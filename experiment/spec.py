@@ -38,8 +38,8 @@ VIAS = ("in-process", "graph")
 # (docs/performance.md). Every sweep measures it again on its own sessions: DP groups audit ~1 in DP_SWEEP_AUDIT
 # rally acts (agent parameter `audit`; it changes nothing the session does) and `rig report` prints the rates.
 # `--dp-replan change` restores the agent default, `--dp-audit 0` turns the audit off.
-DP_SWEEP_REPLAN = "outcome+4"
-DP_SWEEP_AUDIT = 32
+DP_SWEEP_REPLAN = "outcome+16+new+margin:0.1"
+DP_SWEEP_AUDIT = 64
 
 
 class SweepError(ValueError):
@@ -68,12 +68,11 @@ _GROUP_RE = re.compile(r"^(DP|CFL)-(\d+)$", re.IGNORECASE)
 
 
 def check_dp_replan(dp_replan) -> str:
-    """A DP re-planning cadence as the dp agent takes it ('change', 'outcome', 'outcome+N', N), normalised."""
+    """A DP re-planning cadence as the dp agent takes it ('change', 'outcome[+N][+new][+margin:D]', N), normalised."""
     try:
-        mode, every = parse_replan(dp_replan)
+        return str(parse_replan(dp_replan))
     except ValueError as exc:
         raise SweepError(f"dp_replan: {exc}") from None
-    return {"every": str(every), "outcome": "outcome" if every is None else f"outcome+{every}"}.get(mode, mode)
 
 
 def parse_group(name: str, dp_replan: str = DP_SWEEP_REPLAN, dp_audit: int = DP_SWEEP_AUDIT) -> Group:

@@ -279,7 +279,7 @@ def test_disagrees_compares_argmax_actions_with_ties():
     assert disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.3, 0.6, 0.1]))  # np.argmax picks UP, fresh says DOWN
 
 
-@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "change"])
+@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "outcome+32+new+margin:0.05", "change"])
 def test_the_audit_counts_the_acts_an_independent_every_tick_plan_disagrees_with(replan):
     """Known answer: after every act the test plans from the agent's current model with the reference code on
     the dense ball matrix and counts the acts whose argmax differs; the agent's audit (every act) must count
@@ -336,3 +336,88 @@ def test_replan_outcome_plus_n_replans_at_outcomes_and_every_n_ticks():
     for bad in ("outcome+0", "outcome+x", "sometimes+2"):
         with pytest.raises(ValueError, match="replan must be"):
             make_agent("dp", replan=bad)
+
+
+def test_replan_new_replans_at_the_first_act_after_a_never_seen_ball_transition():
+    """Ball states A, B, A, B, ...: A -> B and B -> A are new once each, then only seen again."""
+    agent = make_agent("dp", horizon=2, replan="outcome+new")
+    agent.reset(np.random.default_rng(0))
+    plans = []
+    for k in range(8):
+        agent.act(Observation(10 + k % 2, 3, 4))
+        plans.append(agent.plans)
+    assert plans == [1, 2, 3, 3, 3, 3, 3, 3]  # the rally's first act, A -> B, B -> A, then nothing new
+
+
+@pytest.mark.parametrize("factor, replans", [(1.01, True), (0.99, False)])
+def test_replan_margin_replans_where_the_plans_action_gap_at_the_state_is_below_it(factor, replans):
+    """Two copies of one learned agent, with margins just above and just below the stale plan's action gap at
+    the state of the next act: only the first re-plans there."""
+    import copy
+    from agent_node.agents.dpefe import action_gap, parse_replan
+    probe = make_agent("dp", horizon=3, replan="outcome")
+    probe.reset(np.random.default_rng(0))
+    stream = wandering_stream(1)
+    for k, item in enumerate(stream):
+        if isinstance(item, str):
+            probe.learn(item)
+        elif k > 60 and probe._prev is not None and action_gap(probe.G[:, item.index].tolist()) > 0:
+            break
+        else:
+            probe.act(item)
+    gap = action_gap(probe.G[:, item.index].tolist())
+    agent = copy.deepcopy(probe)
+    agent.cadence = parse_replan(f"outcome+margin:{gap * factor!r}")
+    plans = agent.plans
+    agent.act(item)
+    assert agent.plans - plans == (1 if replans else 0)
+    probe.act(item)
+    assert probe.plans == plans  # without the margin: no re-plan at that act
+
+
+def test_action_gap_is_the_distance_from_the_best_to_the_second_best_action():
+    from agent_node.agents.dpefe import action_gap
+    rng = np.random.default_rng(0)
+    for g in [rng.normal(size=3) for _ in range(200)] + [np.array([1.0, 1.0, 2.0]), np.array([3.0, 1.0, 1.0])]:
+        lo, mid, _ = np.sort(g)
+        assert action_gap(g.tolist()) == pytest.approx(mid - lo, abs=0)
+
+
+def test_replan_cadences_parse_normalise_and_refuse():
+    from agent_node.agents.dpefe import parse_replan
+    for text, norm in [("outcome + 32 + new + margin:0.05", "outcome+32+new+margin:0.05"),
+                       ("outcome+margin:0.5+new", "outcome+new+margin:0.5"), ("outcome+new", "outcome+new"),
+                       ("change", "change"), ("7", "7"), ("outcome+4", "outcome+4")]:
+        assert str(parse_replan(text)) == norm
+        assert str(parse_replan(norm)) == norm
+    for bad in ("outcome+new+new", "outcome+4+8", "outcome+margin:0", "outcome+margin:-1", "outcome+margin:nan",
+                "outcome+margin:", "4+new", "new", "outcome+often"):
+        with pytest.raises(ValueError, match="replan must be"):
+            parse_replan(bad)
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 100.0, 1000.0, 5000.0])
+def test_the_planners_softmax_equals_the_reference_at_any_gap(scale):
+    """expected_efe_into (relative to STAY, or to each state's minimum where gaps exceed EXP_SAFE nats) equals
+    expected_efe, also where exp(G_STAY - G_u) would overflow or give subnormals."""
+    from agent_node.agents.model import N_STATES, expected_efe, expected_efe_into
+    rng = np.random.default_rng(int(scale))
+    G = rng.normal(size=(3, N_STATES)) * scale
+    for precision in (0.0, 1.0, 7.5):
+        out = np.empty(N_STATES)
+        expected_efe_into(G, precision, np.empty((3, N_STATES)), np.empty(N_STATES), out)
+        assert np.isfinite(out).all()
+        np.testing.assert_allclose(out, expected_efe(G, precision), rtol=1e-12, atol=1e-12 * scale)
+
+
+def test_the_ball_expectation_gives_the_same_numbers_through_scipys_kernel_and_through_the_public_product(
+        monkeypatch):
+    from agent_node.agents import model
+    B, _ = learned_model(1)
+    V = np.random.default_rng(3).normal(size=(model.N_BALL, 8)) * 20
+    V_aug = np.vstack([V, V.sum(axis=0, keepdims=True)])
+    direct = model.BallExpectation(B).augmented(V_aug, out=np.full((model.N_BALL, 8), np.nan))
+    monkeypatch.setattr(model, "_csr_matvecs", None)
+    public = model.BallExpectation(B).augmented(V_aug)
+    np.testing.assert_allclose(direct, public, rtol=1e-14, atol=1e-12)
+    np.testing.assert_allclose(direct, B.ball_matrix() @ V, rtol=1e-12, atol=1e-10)

@@ -17,10 +17,15 @@ Re-planning cadence (`replan`): the plan is recomputed before an act when it is 
                  this re-plans every rally tick on the current observation (never on a stale one).
     'outcome'    when C changed (after every hit and miss) and at the first act of every rally; B keeps
                  learning in between and enters the next plan. Much cheaper; at least once per rally.
-    'outcome+N'  as 'outcome', and also once N ticks have passed since the last plan (if B changed): the
-                 sweep's default with N = 4 (experiment/spec.py; its action disagreement with 'change' is
-                 measured, see `audit`)
+    'outcome+N'  as 'outcome', and also once N ticks have passed since the last plan (if B changed)
+    '...+new'    also at the first act after B saw a ball transition it had never seen (a new successor of a
+                 ball state: the kind of learning that changes the plan most)
+    '...+margin:D'  also where the plan's EFE gap between the best and the second-best action at the state the
+                 agent acts in is below D nats (if B changed): where an action is barely the best, a little
+                 learning can make another one the best
     N (int)      at most every N ticks, if the model changed (and always at a rally's first act).
+The sweep's default (experiment/spec.py) is 'outcome+32+new+margin:0.05'; its action disagreement with 'change'
+is measured (see `audit`, bench/bench_dp_replan.py, docs/performance.md).
 
 Audit (`audit` = A > 0): on about 1 in A rally acts the agent also plans from its current model, as 'change'
 would, and counts whether the action it acts on (the argmax of its action distribution) is not an argmax of
@@ -34,6 +39,8 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -46,20 +53,55 @@ from agent_node.decoding import Outcome
 GOLDEN_FRACTION = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-def parse_replan(replan):
-    """'change' | 'outcome' | 'outcome+N' | N -> (mode, N or None), mode in 'change', 'outcome', 'every'."""
+@dataclass(frozen=True)
+class Cadence:
+    """A re-planning cadence (see the module docstring): mode 'change' | 'outcome' | 'every', the most ticks a
+    plan is used (`every`, or None), and the 'outcome' mode's extra triggers `new` and `margin` (nats, 0 = off)."""
+
+    mode: str
+    every: Optional[int] = None
+    new: bool = False
+    margin: float = 0.0
+
+    def __str__(self) -> str:
+        if self.mode != "outcome":
+            return self.mode if self.every is None else str(self.every)
+        terms = ["outcome"] + ([str(self.every)] if self.every is not None else []) + (["new"] if self.new else [])
+        return "+".join(terms + ([f"margin:{self.margin:g}"] if self.margin else []))
+
+
+def parse_replan(replan) -> Cadence:
+    """'change' | N | 'outcome' followed by any of '+N', '+new', '+margin:D' (each at most once) -> Cadence."""
     text = "".join(str(replan).split())  # 'outcome + 4' as 'outcome+4'
-    if text in ("change", "outcome"):
-        return text, None
-    kind, plus, n = text.partition("+")
+    terms = text.split("+")
     try:
-        if plus and kind == "outcome":
-            return "outcome", as_int("replan", n, lo=1)
-        if not plus:
-            return "every", as_int("replan", replan, lo=1)
+        if text == "change":
+            return Cadence("change")
+        if len(terms) == 1 and terms[0] != "outcome":
+            return Cadence("every", as_int("replan", replan, lo=1))
+        if terms[0] == "outcome":
+            every, new, margin = None, False, 0.0
+            for term in terms[1:]:
+                if term == "new" and not new:
+                    new = True
+                elif term.startswith("margin:") and not margin:
+                    margin = as_float("replan margin", term[len("margin:"):], lo=0.0, lo_open=True)
+                elif every is None and term.isdigit():
+                    every = as_int("replan", term, lo=1)
+                else:
+                    raise ValueError(term)
+            return Cadence("outcome", every, new, margin)
     except ValueError:
         pass
-    raise ValueError(f"replan must be 'change', 'outcome', 'outcome+N' or an integer N >= 1, got {replan!r}")
+    raise ValueError(f"replan must be 'change', an integer N >= 1, or 'outcome' with any of '+N', '+new', "
+                     f"'+margin:D' (D > 0 nats), e.g. 'outcome+32+new+margin:0.05'; got {replan!r}")
+
+
+def action_gap(g) -> float:
+    """The EFE gap (nats) between the best (lowest-G) and the second-best of three actions."""
+    a, b, c = g
+    lo, mid = (a, b) if a <= b else (b, a)
+    return min(mid, c) - lo if c >= lo else lo - c
 
 
 def disagrees(p_acted: np.ndarray, p_fresh: np.ndarray, tol: float = 1e-12) -> bool:
@@ -80,10 +122,9 @@ class DpAgent(ModelBasedAgent):
                  **model) -> None:
         self.horizon = as_int("horizon", horizon, lo=1)
         self.plan_precision = as_float("plan_precision", plan_precision, lo=0.0)
-        self._replan_mode, self._replan_every = parse_replan(replan)
-        # as given, normalised: 'change', 'outcome', 'outcome+N' or the integer N
-        self.replan = {"every": self._replan_every, "outcome": "outcome" if self._replan_every is None else
-                       f"outcome+{self._replan_every}"}.get(self._replan_mode, self._replan_mode)
+        self.cadence = parse_replan(replan)
+        # as given, normalised: 'change', 'outcome[+N][+new][+margin:D]' or the integer N
+        self.replan = self.cadence.every if self.cadence.mode == "every" else str(self.cadence)
         self.audit = as_int("audit", audit, lo=0)
         super().__init__(**model)
 
@@ -91,6 +132,7 @@ class DpAgent(ModelBasedAgent):
         super()._init_model()
         self.G = None  # (3, 2432) EFE of the current plan
         self._planned_at = None  # (B.version, C.version) of the current plan
+        self._planned_successors = None  # B.successor_version of the current plan
         self._ticks_since_plan = 0
         self._new_rally = True
         self.plans = 0
@@ -117,6 +159,7 @@ class DpAgent(ModelBasedAgent):
         t0 = time.perf_counter()
         self.G = self._fresh_plan()
         self._planned_at = (self.B.version, self.prefs.version)
+        self._planned_successors = self.B.successor_version
         self._ticks_since_plan = 0
         self.plans += 1
         self._plan_ms = (time.perf_counter() - t0) * 1e3
@@ -143,21 +186,24 @@ class DpAgent(ModelBasedAgent):
         self._Bb_owner = self.B
         return self._Bb
 
-    def _stale(self) -> bool:
+    def _stale(self, s: int) -> bool:
         if self.G is None or self._new_rally:
             return True
         versions = (self.B.version, self.prefs.version)
-        if self._replan_mode == "change":
-            return versions != self._planned_at
-        if self._replan_mode == "outcome":
-            if versions[1] != self._planned_at[1]:
-                return True
-            return self._replan_every is not None and self._ticks_since_plan >= self._replan_every \
-                and versions != self._planned_at
-        return self._ticks_since_plan >= self._replan_every and versions != self._planned_at
+        if versions == self._planned_at:
+            return False  # nothing learned since the plan: it is the current model's
+        c = self.cadence
+        if c.mode == "change":
+            return True
+        if c.mode == "every":
+            return self._ticks_since_plan >= c.every
+        return (versions[1] != self._planned_at[1]  # C changed: after every hit and miss
+                or (c.every is not None and self._ticks_since_plan >= c.every)
+                or (c.new and self.B.successor_version != self._planned_successors)
+                or (c.margin > 0.0 and action_gap(self.G[:, s].tolist()) < c.margin))
 
     def action_probabilities(self, s: int) -> np.ndarray:
-        replanned = self._stale()
+        replanned = self._stale(s)
         if replanned:
             self.plan()
         self._new_rally = False

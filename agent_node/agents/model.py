@@ -313,6 +313,11 @@ class FactorisedB:
             self._csr_cache = (self._succ_version, (matrix, source, rows))
         return self._csr_cache[1]
 
+    @property
+    def successor_version(self) -> int:
+        """Bumps whenever a ball state is seen going to a ball state it had never gone to before."""
+        return self._succ_version
+
     def ball_successors(self, b: int) -> Tuple[np.ndarray, np.ndarray]:
         """The ball states seen after ball state b and their counts (the sparse row of `ball`)."""
         n = self._succ_n[b]
@@ -413,8 +418,8 @@ class BallExpectation:
 
         P(b' | b) = (c_bb' + a) / Z_b   so   E[V](b) = sum_b' (c_bb' / Z_b) V(b')  +  (a / Z_b) sum_b' V(b')
 
-    one sparse product (scipy CSR) over the augmented V_aug = [V; sum_b' V(b')] (305 x k): row b of the matrix
-    holds c_bb' / Z_b at the successors b' seen and a / Z_b in the extra column 304, so the prior's rank-one term
+    one sparse product over the augmented V_aug = [V; sum_b' V(b')] (305 x k): row b of the matrix holds
+    c_bb' / Z_b at the successors b' seen and a / Z_b in the extra column 304, so the prior's rank-one term
     comes out of the same product. The CSR's structure (which successors each row has) is cached in the
     FactorisedB until a new successor appears; only the values are refreshed here. A snapshot: build one per
     plan (the counts change every tick)."""
@@ -427,94 +432,113 @@ class BallExpectation:
         self.data = np.take(numerators, source)
         self.data *= np.reciprocal(B.ball_n + B.prior)[rows]
 
-    def augmented(self, V_aug: np.ndarray) -> np.ndarray:
-        """E[V] from V_aug (305, k) whose last row is the column sum of the first 304 rows."""
+    def augmented(self, V_aug: np.ndarray, out: np.ndarray = None) -> np.ndarray:
+        """E[V] from V_aug (305, k) whose last row is the column sum of the first 304 rows (into `out`, (304, k),
+        if given)."""
         # the CSR structure is shared by every snapshot of the same counts' structure (building a csr_array
         # costs more than a product); this snapshot's values go in just before its product
-        self._matrix.data = self.data
-        return self._matrix @ V_aug
+        matrix = self._matrix
+        if _csr_matvecs is None or not V_aug.flags.c_contiguous:
+            matrix.data = self.data
+            product = matrix @ V_aug
+            if out is None:
+                return product
+            out[...] = product
+            return out
+        # scipy's own CSR kernel, called as `matrix @ V_aug` calls it, without the ~10 us of argument checks
+        # and dispatch around it (a DP-20 plan makes 19 of these products); it adds into a zeroed output
+        if out is None:
+            out = np.zeros((N_BALL, V_aug.shape[1]))
+        else:
+            out.fill(0.0)
+        _csr_matvecs(N_BALL, N_BALL + 1, V_aug.shape[1], matrix.indptr, matrix.indices, self.data,
+                     V_aug.ravel(), out.ravel())
+        return out
 
     def __call__(self, V: np.ndarray) -> np.ndarray:
         return self.augmented(np.vstack([V, V.sum(axis=0, keepdims=True)]))
+
+
+def _scipy_csr_kernel():
+    """scipy's compiled CSR x dense-block product (Y += A X), or None where this scipy has none (then the
+    public `@` is used: the same kernel, the same numbers)."""
+    try:
+        from scipy.sparse._sparsetools import csr_matvecs
+    except ImportError:  # a private module: tolerate a scipy that moved it
+        return None
+    return csr_matvecs
+
+
+_csr_matvecs = _scipy_csr_kernel()
 
 
 def dpefe_plan_factorised(K: np.ndarray, B: FactorisedB, horizon: int, plan_precision: float = 1.0) -> np.ndarray:
     """G_0 of dpefe_plan for the factorised B, in the form DpAgent plans with: the same recursion, the same
     numbers (agreement ~1e-11 with dpefe_plan_reference; tests/test_agents_dp.py, bench/bench_dp_plan.py).
 
-    Per step: v = expected_efe(G) (a three-action softmax taken relative to STAY, into the first 2432 entries
-    of a reused buffer whose last 8 hold the column sums BallExpectation.augmented needs), the sparse ball
+    Per step: v = expected EFE under the plan's softmax (expected_efe_into, into the first 2432 entries of a
+    reused buffer whose last 8 hold the column sums BallExpectation.augmented needs), the sparse ball
     expectation, then one batched (304 x 8) @ (8 x 8) product per action that lands directly in the (3, 2432)
     layout. Q_0 is not formed (the agent takes sigma(ln E - precision G_0) at the one state it acts in);
-    dpefe_plan gives it.
-
-    The softmax relative to STAY needs 2 exponentials per state instead of 3, but overflows where an action's
-    EFE is more than ~709 / precision nats below STAY's; an overflow turns that v into NaN, which the ball
-    expectation spreads to every state of G. So a plan whose G_0 has a NaN is recomputed with the softmax
-    relative to each state's minimum (expected_efe's, which cannot overflow)."""
+    dpefe_plan gives it."""
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
     if horizon == 1:
         return K.copy()
     ball = BallExpectation(B)
     BpT = paddle_transposed(B.paddle_matrix())
-    with np.errstate(over="ignore", invalid="ignore"):
-        G = _plan_steps(K, ball, BpT, horizon, plan_precision, _expected_efe_vs_stay)
-    if np.isnan(G).any():
-        G = _plan_steps(K, ball, BpT, horizon, plan_precision, _expected_efe_vs_min)
-    return G
-
-
-def _plan_steps(K, ball, BpT, horizon, precision, expected) -> np.ndarray:
     ones = np.ones(N_BALL)
     scratch = np.empty((N_ACTIONS, N_STATES))
     den = np.empty(N_STATES)
+    W = np.empty((N_BALL, N_PADDLE_Y))
     R = np.empty((N_ACTIONS, N_BALL, N_PADDLE_Y))
     R2 = R.reshape(N_ACTIONS, N_STATES)
     V_aug = np.empty((N_BALL + 1, N_PADDLE_Y))
     v, colsum = V_aug[:N_BALL].reshape(N_STATES), V_aug[N_BALL]
-    G = K
+    G, G_next = K, np.empty_like(K)
     for _ in range(horizon - 1):
-        expected(G, precision, scratch, den, v)
+        expected_efe_into(G, plan_precision, scratch, den, v)
         np.dot(ones, V_aug[:N_BALL], out=colsum)
-        np.matmul(ball.augmented(V_aug), BpT, out=R)
-        G = np.add(K, R2)
+        np.matmul(ball.augmented(V_aug, out=W), BpT, out=R)
+        G = np.add(K, R2, out=G_next)  # G was read (into v) before it is overwritten
     return G
 
 
-def _expected_efe_vs_stay(G, precision, scratch, den, out) -> np.ndarray:
-    """expected_efe for three actions into `out`, with e_u = exp(precision (G_STAY - G_u)) (e_STAY = 1):
-    v = (G_STAY + e_0 G_0 + e_1 G_1) / (1 + e_0 + e_1). Overflows (NaN) where G_STAY - G_u > ~709 / precision."""
-    g2 = G[2]
+# exp() of exponents in [-EXP_SAFE, EXP_SAFE] is a normal double times any EFE of this model; beyond, the softmax
+# relative to STAY would overflow, or exp() return subnormal numbers (exponents below about -708: ~100x slower)
+EXP_SAFE = 600.0
+
+
+def expected_efe_into(G, precision, scratch, den, out) -> np.ndarray:
+    """expected_efe for three actions into `out`: v = sum_u e_u G_u / sum_u e_u for any choice of the reference
+    the exponents are taken from. Relative to STAY, e_STAY = 1 and 2 exponentials per state do; where some state's
+    gap to STAY exceeds EXP_SAFE / precision nats (long sessions learn log C down to -800, and EFE gaps of ~900
+    nats within one state), relative to each state's minimum (every e_u <= 1), with exponents below -EXP_SAFE
+    raised to it: e^-600 ~ 3e-261 next to the minimum's 1 is nothing in double precision."""
     D = scratch[:2]
-    np.subtract(g2, G[:2], out=D)
+    np.subtract(G[2], G[:2], out=D)
     if precision != 1.0:
         D *= precision
-    np.exp(D, out=D)
-    np.add(D[0], D[1], out=den)
-    den += 1.0
-    D *= G[:2]
-    np.add(D[0], D[1], out=out)
-    out += g2
-    out /= den
-    return out
-
-
-def _expected_efe_vs_min(G, precision, scratch, den, out) -> np.ndarray:
-    """expected_efe for three actions into `out`, with e_u = exp(precision (min_u G - G_u)) <= 1: no overflow
-    (for precision 1 the same exponents, sums and order of operations as expected_efe)."""
-    g0, g1, g2 = G
-    np.minimum(g0, g1, out=den)
-    np.minimum(den, g2, out=den)
-    np.subtract(den, G, out=scratch)
-    if precision != 1.0:
-        scratch *= precision
-    np.exp(scratch, out=scratch)
-    np.add(scratch[0], scratch[1], out=den)
-    den += scratch[2]
-    scratch *= G
-    np.add(scratch[0], scratch[1], out=out)
-    out += scratch[2]
+    if D.max() < EXP_SAFE and D.min() > -EXP_SAFE:
+        np.exp(D, out=D)
+        np.add(D[0], D[1], out=den)
+        den += 1.0
+        D *= G[:2]
+        np.add(D[0], D[1], out=out)
+        out += G[2]
+    else:
+        np.minimum(G[0], G[1], out=den)
+        np.minimum(den, G[2], out=den)
+        np.subtract(den, G, out=scratch)
+        if precision != 1.0:
+            scratch *= precision
+        np.maximum(scratch, -EXP_SAFE, out=scratch)
+        np.exp(scratch, out=scratch)
+        np.add(scratch[0], scratch[1], out=den)
+        den += scratch[2]
+        scratch *= G
+        np.add(scratch[0], scratch[1], out=out)
+        out += scratch[2]
     out /= den
     return out
 
