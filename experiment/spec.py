@@ -29,16 +29,17 @@ PRESETS: Dict[str, dict] = {
 # The path a session took. It enters the cache key and the report; which code runs the session is the
 # runner's business (experiment.executors.run_sweep), not the spec's.
 VIAS = ("in-process", "graph")
-# DP-T groups re-plan after every hit / miss, at every rally start and at least every 4 ticks on the current
-# model ('outcome+4'), not on every tick (the dp agent's own default, 'change'), which costs ~3.5x the CPU
-# (DP-20 11.5 vs 3.2 CPU-s per 70-episode session). The plan gives Q(u|s) for every state, so the agent always
-# acts on its current observation; the cadence only decides how stale the model behind that plan may be.
-# Measured with bench/bench_dp_replan.py (every act audited, 3 seeds x DP-2/5/10/20): the argmax action differs
-# from every-tick planning's on 0.25-0.36 % of acts with 'outcome+4', 1.2-3.9 % with 'outcome' alone
-# (docs/performance.md). Every sweep measures it again on its own sessions: DP groups audit ~1 in DP_SWEEP_AUDIT
-# rally acts (agent parameter `audit`; it changes nothing the session does) and `rig report` prints the rates.
-# `--dp-replan change` restores the agent default, `--dp-audit 0` turns the audit off.
-DP_SWEEP_REPLAN = "outcome+16+new+margin:0.1"
+# DP-T groups re-plan after every hit / miss, at every rally start, wherever the stale plan's best action at the
+# state acted in leads the second by at most 2x the drift the agent has measured of its own plans since then, and
+# at least every 256 ticks ('outcome+256+drift:2', agent_node/agents/dpefe.py), not on every tick (the dp agent's
+# own default, 'change', ~6x the DP groups' CPU time). The plan gives Q(u|s) for every state, so the agent
+# always acts on its current observation; the cadence only decides how stale the model behind that plan may be.
+# Measured with bench/bench_dp_replan.py (every act audited, 4 seeds x DP-2/5/10/20; docs/performance.md): the
+# argmax action differs from every-tick planning's on ~0.1 % of acts (0.2-0.3 % with 'outcome+4', which plans
+# ~3x as often; 1.2-3.9 % with 'outcome' alone). Every sweep measures it again on its own sessions: DP groups
+# audit ~1 in DP_SWEEP_AUDIT rally acts (agent parameter `audit`; it changes nothing the session does) and
+# `rig report` prints the rates. `--dp-replan change` restores the agent default, `--dp-audit 0` turns it off.
+DP_SWEEP_REPLAN = "outcome+256+drift:2"
 DP_SWEEP_AUDIT = 64
 
 

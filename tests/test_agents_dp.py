@@ -279,7 +279,7 @@ def test_disagrees_compares_argmax_actions_with_ties():
     assert disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.3, 0.6, 0.1]))  # np.argmax picks UP, fresh says DOWN
 
 
-@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "outcome+32+new+margin:0.05", "change"])
+@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "outcome+256+drift:2", "change"])
 def test_the_audit_counts_the_acts_an_independent_every_tick_plan_disagrees_with(replan):
     """Known answer: after every act the test plans from the agent's current model with the reference code on
     the dense ball matrix and counts the acts whose argmax differs; the agent's audit (every act) must count
@@ -338,41 +338,66 @@ def test_replan_outcome_plus_n_replans_at_outcomes_and_every_n_ticks():
             make_agent("dp", replan=bad)
 
 
-def test_replan_new_replans_at_the_first_act_after_a_never_seen_ball_transition():
-    """Ball states A, B, A, B, ...: A -> B and B -> A are new once each, then only seen again."""
-    agent = make_agent("dp", horizon=2, replan="outcome+new")
+def learned_dp(replan, acts=60):
+    """A DP-3 agent taught by the wandering stream, with the observation it is about to act on (one where the
+    stale plan has a non-zero action gap, B learned since the plan and C did not change)."""
+    from agent_node.agents.dpefe import action_gap
+    agent = make_agent("dp", horizon=3, replan=replan)
     agent.reset(np.random.default_rng(0))
-    plans = []
-    for k in range(8):
-        agent.act(Observation(10 + k % 2, 3, 4))
-        plans.append(agent.plans)
-    assert plans == [1, 2, 3, 3, 3, 3, 3, 3]  # the rally's first act, A -> B, B -> A, then nothing new
+    for k, item in enumerate(wandering_stream(1)):
+        if isinstance(item, str):
+            agent.learn(item)
+        elif (k > acts and agent._prev is not None and agent._planned_at[1] == agent.prefs.version
+              and action_gap(agent.G[:, item.index].tolist()) > 0):
+            return agent, item
+        else:
+            agent.act(item)
+    raise AssertionError("the stream ended")
+
+
+def test_replan_drift_replans_until_a_drift_is_measured_and_measures_it_per_tick():
+    from agent_node.agents.dpefe import pairwise_drift
+    agent = make_agent("dp", horizon=3, replan="outcome+drift:2")
+    agent.reset(np.random.default_rng(0))
+    first, second = Observation(20, 3, 4), Observation(19, 3, 5)
+    agent.act(first)
+    stale = agent.G.copy()
+    agent.act(second)  # B learned first -> second; no drift measured yet: re-plan
+    assert agent.plans == 2
+    want = pairwise_drift(stale[:, second.index].tolist(), agent.G[:, second.index].tolist()) / 1
+    assert agent._drift_rate == pytest.approx(want, rel=1e-12)
 
 
 @pytest.mark.parametrize("factor, replans", [(1.01, True), (0.99, False)])
-def test_replan_margin_replans_where_the_plans_action_gap_at_the_state_is_below_it(factor, replans):
-    """Two copies of one learned agent, with margins just above and just below the stale plan's action gap at
-    the state of the next act: only the first re-plans there."""
+def test_replan_drift_keeps_a_plan_whose_gap_exceeds_k_times_the_expected_drift(factor, replans):
+    """Two copies of one learned agent whose drift rates put K x rate x age just above and just below the stale
+    plan's action gap at the state of the next act: only the first re-plans there."""
     import copy
-    from agent_node.agents.dpefe import action_gap, parse_replan
-    probe = make_agent("dp", horizon=3, replan="outcome")
-    probe.reset(np.random.default_rng(0))
-    stream = wandering_stream(1)
-    for k, item in enumerate(stream):
-        if isinstance(item, str):
-            probe.learn(item)
-        elif k > 60 and probe._prev is not None and action_gap(probe.G[:, item.index].tolist()) > 0:
-            break
-        else:
-            probe.act(item)
-    gap = action_gap(probe.G[:, item.index].tolist())
-    agent = copy.deepcopy(probe)
-    agent.cadence = parse_replan(f"outcome+margin:{gap * factor!r}")
+    from agent_node.agents.dpefe import action_gap
+    agent, item = learned_dp("outcome+drift:2")
+    gap, age = action_gap(agent.G[:, item.index].tolist()), agent._ticks_since_plan
+    agent = copy.deepcopy(agent)
+    agent._drift_rate = gap / (2.0 * age) * factor
     plans = agent.plans
     agent.act(item)
     assert agent.plans - plans == (1 if replans else 0)
-    probe.act(item)
-    assert probe.plans == plans  # without the margin: no re-plan at that act
+
+
+def test_replan_drift_rate_is_the_larger_of_the_new_figure_and_the_discounted_old_one():
+    import copy
+    from agent_node.agents.dpefe import DRIFT_DECAY, pairwise_drift
+    agent, item = learned_dp("outcome+drift:2")
+    stale, age = agent.G[:, item.index].tolist(), agent._ticks_since_plan
+    high = copy.deepcopy(agent)
+    high._drift_rate = 1e6  # stale by the rule; what it then measures is far smaller
+    high.act(item)
+    measured = pairwise_drift(stale, high.G[:, item.index].tolist()) / age
+    assert 0 < measured < 1e6 * DRIFT_DECAY
+    assert high._drift_rate == 1e6 * DRIFT_DECAY
+    fresh = copy.deepcopy(agent)
+    fresh._drift_rate = math.inf  # nothing measured yet: the figure is taken as it is
+    fresh.act(item)
+    assert fresh._drift_rate == pytest.approx(measured, rel=1e-12)
 
 
 def test_action_gap_is_the_distance_from_the_best_to_the_second_best_action():
@@ -385,13 +410,13 @@ def test_action_gap_is_the_distance_from_the_best_to_the_second_best_action():
 
 def test_replan_cadences_parse_normalise_and_refuse():
     from agent_node.agents.dpefe import parse_replan
-    for text, norm in [("outcome + 32 + new + margin:0.05", "outcome+32+new+margin:0.05"),
-                       ("outcome+margin:0.5+new", "outcome+new+margin:0.5"), ("outcome+new", "outcome+new"),
-                       ("change", "change"), ("7", "7"), ("outcome+4", "outcome+4")]:
+    for text, norm in [("outcome + 256 + drift:2", "outcome+256+drift:2"), ("outcome+drift:0.5+16", "outcome+16+drift:0.5"),
+                       ("outcome+drift:3", "outcome+drift:3"), ("change", "change"), ("7", "7"),
+                       ("outcome+4", "outcome+4"), ("outcome", "outcome")]:
         assert str(parse_replan(text)) == norm
         assert str(parse_replan(norm)) == norm
-    for bad in ("outcome+new+new", "outcome+4+8", "outcome+margin:0", "outcome+margin:-1", "outcome+margin:nan",
-                "outcome+margin:", "4+new", "new", "outcome+often"):
+    for bad in ("outcome+drift:1+drift:2", "outcome+4+8", "outcome+drift:0", "outcome+drift:-1", "outcome+drift:nan",
+                "outcome+drift:", "4+drift:2", "drift:2", "outcome+often", "outcome+new"):
         with pytest.raises(ValueError, match="replan must be"):
             parse_replan(bad)
 

@@ -18,14 +18,18 @@ Re-planning cadence (`replan`): the plan is recomputed before an act when it is 
     'outcome'    when C changed (after every hit and miss) and at the first act of every rally; B keeps
                  learning in between and enters the next plan. Much cheaper; at least once per rally.
     'outcome+N'  as 'outcome', and also once N ticks have passed since the last plan (if B changed)
-    '...+new'    also at the first act after B saw a ball transition it had never seen (a new successor of a
-                 ball state: the kind of learning that changes the plan most)
-    '...+margin:D'  also where the plan's EFE gap between the best and the second-best action at the state the
-                 agent acts in is below D nats (if B changed): where an action is barely the best, a little
-                 learning can make another one the best
+    '...+drift:K'  also where the plan's EFE gap between the best and the second-best action at the state the
+                 agent acts in is at most K times the drift expected since the plan was made (if B changed):
+                 rate x ticks since the plan, where the rate is what re-planning has measured of this
+                 agent's own model. At every re-plan that C did not force, the agent compares the stale plan
+                 with the fresh one at that state: the most any difference between two actions' G moved, per
+                 tick of the stale plan's age. The rate is the largest such figure, discounted by DRIFT_DECAY
+                 per re-plan so that it follows a model that learns less as it matures (none measured yet: re-plan
+                 on every tick the model changed). A stale plan that keeps its argmax with K times the expected
+                 drift to spare is used; one where an action is barely the best is not.
     N (int)      at most every N ticks, if the model changed (and always at a rally's first act).
-The sweep's default (experiment/spec.py) is 'outcome+32+new+margin:0.05'; its action disagreement with 'change'
-is measured (see `audit`, bench/bench_dp_replan.py, docs/performance.md).
+The sweep's default (experiment/spec.py) is 'outcome+256+drift:2'; its action disagreement with 'change' is
+measured (see `audit`, bench/bench_dp_replan.py, docs/performance.md).
 
 Audit (`audit` = A > 0): on about 1 in A rally acts the agent also plans from its current model, as 'change'
 would, and counts whether the action it acts on (the argmax of its action distribution) is not an argmax of
@@ -53,25 +57,28 @@ from agent_node.decoding import Outcome
 GOLDEN_FRACTION = (math.sqrt(5.0) - 1.0) / 2.0
 
 
+# per re-plan, the measured drift rate forgets by this factor (0.98: a figure ~35 re-plans old counts half)
+DRIFT_DECAY = 0.98
+
+
 @dataclass(frozen=True)
 class Cadence:
     """A re-planning cadence (see the module docstring): mode 'change' | 'outcome' | 'every', the most ticks a
-    plan is used (`every`, or None), and the 'outcome' mode's extra triggers `new` and `margin` (nats, 0 = off)."""
+    plan is used (`every`, or None), and the 'outcome' mode's drift factor K (0 = off)."""
 
     mode: str
     every: Optional[int] = None
-    new: bool = False
-    margin: float = 0.0
+    drift: float = 0.0
 
     def __str__(self) -> str:
         if self.mode != "outcome":
             return self.mode if self.every is None else str(self.every)
-        terms = ["outcome"] + ([str(self.every)] if self.every is not None else []) + (["new"] if self.new else [])
-        return "+".join(terms + ([f"margin:{self.margin:g}"] if self.margin else []))
+        terms = ["outcome"] + ([str(self.every)] if self.every is not None else [])
+        return "+".join(terms + ([f"drift:{self.drift:g}"] if self.drift else []))
 
 
 def parse_replan(replan) -> Cadence:
-    """'change' | N | 'outcome' followed by any of '+N', '+new', '+margin:D' (each at most once) -> Cadence."""
+    """'change' | N | 'outcome' followed by '+N' and / or '+drift:K' -> Cadence."""
     text = "".join(str(replan).split())  # 'outcome + 4' as 'outcome+4'
     terms = text.split("+")
     try:
@@ -80,21 +87,19 @@ def parse_replan(replan) -> Cadence:
         if len(terms) == 1 and terms[0] != "outcome":
             return Cadence("every", as_int("replan", replan, lo=1))
         if terms[0] == "outcome":
-            every, new, margin = None, False, 0.0
+            every, drift = None, 0.0
             for term in terms[1:]:
-                if term == "new" and not new:
-                    new = True
-                elif term.startswith("margin:") and not margin:
-                    margin = as_float("replan margin", term[len("margin:"):], lo=0.0, lo_open=True)
+                if term.startswith("drift:") and not drift:
+                    drift = as_float("replan drift", term[len("drift:"):], lo=0.0, lo_open=True)
                 elif every is None and term.isdigit():
                     every = as_int("replan", term, lo=1)
                 else:
                     raise ValueError(term)
-            return Cadence("outcome", every, new, margin)
+            return Cadence("outcome", every, drift)
     except ValueError:
         pass
-    raise ValueError(f"replan must be 'change', an integer N >= 1, or 'outcome' with any of '+N', '+new', "
-                     f"'+margin:D' (D > 0 nats), e.g. 'outcome+32+new+margin:0.05'; got {replan!r}")
+    raise ValueError(f"replan must be 'change', an integer N >= 1, or 'outcome' with '+N' and / or '+drift:K' "
+                     f"(K > 0), e.g. 'outcome+256+drift:2'; got {replan!r}")
 
 
 def action_gap(g) -> float:
@@ -102,6 +107,13 @@ def action_gap(g) -> float:
     a, b, c = g
     lo, mid = (a, b) if a <= b else (b, a)
     return min(mid, c) - lo if c >= lo else lo - c
+
+
+def pairwise_drift(g_old, g_new) -> float:
+    """The most any difference between two actions' G moved from one plan to the next (nats): a stale plan's
+    argmax survives as long as this stays below its action gap."""
+    d = [g_new[i] - g_old[i] for i in range(3)]
+    return max(d) - min(d)
 
 
 def disagrees(p_acted: np.ndarray, p_fresh: np.ndarray, tol: float = 1e-12) -> bool:
@@ -132,7 +144,7 @@ class DpAgent(ModelBasedAgent):
         super()._init_model()
         self.G = None  # (3, 2432) EFE of the current plan
         self._planned_at = None  # (B.version, C.version) of the current plan
-        self._planned_successors = None  # B.successor_version of the current plan
+        self._drift_rate = math.inf  # nats per tick (see the module docstring, '+drift:K'); none measured yet
         self._ticks_since_plan = 0
         self._new_rally = True
         self.plans = 0
@@ -159,7 +171,6 @@ class DpAgent(ModelBasedAgent):
         t0 = time.perf_counter()
         self.G = self._fresh_plan()
         self._planned_at = (self.B.version, self.prefs.version)
-        self._planned_successors = self.B.successor_version
         self._ticks_since_plan = 0
         self.plans += 1
         self._plan_ms = (time.perf_counter() - t0) * 1e3
@@ -186,34 +197,42 @@ class DpAgent(ModelBasedAgent):
         self._Bb_owner = self.B
         return self._Bb
 
-    def _stale(self, s: int) -> bool:
+    def _stale(self, s: int) -> str:
+        """'' (the plan is fresh enough), 'forced' (first plan, rally start, C changed) or 'learned' (B learned
+        enough since the plan, by the cadence)."""
         if self.G is None or self._new_rally:
-            return True
+            return "forced"
         versions = (self.B.version, self.prefs.version)
         if versions == self._planned_at:
-            return False  # nothing learned since the plan: it is the current model's
-        c = self.cadence
+            return ""  # nothing learned since the plan: it is the current model's
+        c, age = self.cadence, self._ticks_since_plan
         if c.mode == "change":
-            return True
+            return "learned"
         if c.mode == "every":
-            return self._ticks_since_plan >= c.every
-        return (versions[1] != self._planned_at[1]  # C changed: after every hit and miss
-                or (c.every is not None and self._ticks_since_plan >= c.every)
-                or (c.new and self.B.successor_version != self._planned_successors)
-                or (c.margin > 0.0 and action_gap(self.G[:, s].tolist()) < c.margin))
+            return "learned" if age >= c.every else ""
+        if versions[1] != self._planned_at[1]:
+            return "forced"  # C changed: after every hit and miss
+        if c.every is not None and age >= c.every:
+            return "learned"
+        if c.drift and action_gap(self.G[:, s].tolist()) <= c.drift * self._drift_rate * age:
+            return "learned"
+        return ""
 
     def action_probabilities(self, s: int) -> np.ndarray:
-        replanned = self._stale(s)
-        if replanned:
+        why = self._stale(s)
+        if why:
+            stale, age = (self.G[:, s].tolist(), self._ticks_since_plan) if why == "learned" else (None, 0)
             self.plan()
+            if stale is not None and self.cadence.drift and age > 0:
+                rate = pairwise_drift(stale, self.G[:, s].tolist()) / age
+                self._drift_rate = rate if self._drift_rate == math.inf else max(rate, self._drift_rate * DRIFT_DECAY)
         self._new_rally = False
         self._ticks_since_plan += 1
         p = softmax3(self.G[:, s].tolist(), self.precision, self.log_E)
         self._acts += 1
         if self.audit and (self._acts * GOLDEN_FRACTION) % 1.0 < 1.0 / self.audit:
             self.replan_audits += 1
-            if not replanned and disagrees(p, softmax3(self._fresh_plan()[:, s].tolist(), self.precision,
-                                                       self.log_E)):
+            if not why and disagrees(p, softmax3(self._fresh_plan()[:, s].tolist(), self.precision, self.log_E)):
                 self.replan_disagreements += 1
         return p
 

@@ -313,11 +313,6 @@ class FactorisedB:
             self._csr_cache = (self._succ_version, (matrix, source, rows))
         return self._csr_cache[1]
 
-    @property
-    def successor_version(self) -> int:
-        """Bumps whenever a ball state is seen going to a ball state it had never gone to before."""
-        return self._succ_version
-
     def ball_successors(self, b: int) -> Tuple[np.ndarray, np.ndarray]:
         """The ball states seen after ball state b and their counts (the sparse row of `ball`)."""
         n = self._succ_n[b]
