@@ -279,7 +279,7 @@ def test_disagrees_compares_argmax_actions_with_ties():
     assert disagrees(np.array([0.4, 0.4, 0.2]), np.array([0.3, 0.6, 0.1]))  # np.argmax picks UP, fresh says DOWN
 
 
-@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "outcome+256+drift:2", "change"])
+@pytest.mark.parametrize("replan", ["outcome", "outcome+4", "outcome+32+drift:2", "change"])
 def test_the_audit_counts_the_acts_an_independent_every_tick_plan_disagrees_with(replan):
     """Known answer: after every act the test plans from the agent's current model with the reference code on
     the dense ball matrix and counts the acts whose argmax differs; the agent's audit (every act) must count
@@ -364,8 +364,10 @@ def test_replan_drift_replans_until_a_drift_is_measured_and_measures_it_per_tick
     stale = agent.G.copy()
     agent.act(second)  # B learned first -> second; no drift measured yet: re-plan
     assert agent.plans == 2
-    want = pairwise_drift(stale[:, second.index].tolist(), agent.G[:, second.index].tolist()) / 1
+    d = agent.G - stale
+    want = np.max(d.max(axis=0) - d.min(axis=0)) / 1  # at any state, per tick of the stale plan's age
     assert agent._drift_rate == pytest.approx(want, rel=1e-12)
+    assert pairwise_drift(stale, agent.G) == pytest.approx(want, rel=1e-12)
 
 
 @pytest.mark.parametrize("factor, replans", [(1.01, True), (0.99, False)])
@@ -387,11 +389,11 @@ def test_replan_drift_rate_is_the_larger_of_the_new_figure_and_the_discounted_ol
     import copy
     from agent_node.agents.dpefe import DRIFT_DECAY, pairwise_drift
     agent, item = learned_dp("outcome+drift:2")
-    stale, age = agent.G[:, item.index].tolist(), agent._ticks_since_plan
+    stale, age = agent.G.copy(), agent._ticks_since_plan
     high = copy.deepcopy(agent)
     high._drift_rate = 1e6  # stale by the rule; what it then measures is far smaller
     high.act(item)
-    measured = pairwise_drift(stale, high.G[:, item.index].tolist()) / age
+    measured = pairwise_drift(stale, high.G) / age
     assert 0 < measured < 1e6 * DRIFT_DECAY
     assert high._drift_rate == 1e6 * DRIFT_DECAY
     fresh = copy.deepcopy(agent)

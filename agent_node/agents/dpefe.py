@@ -20,15 +20,17 @@ Re-planning cadence (`replan`): the plan is recomputed before an act when it is 
     'outcome+N'  as 'outcome', and also once N ticks have passed since the last plan (if B changed)
     '...+drift:K'  also where the plan's EFE gap between the best and the second-best action at the state the
                  agent acts in is at most K times the drift expected since the plan was made (if B changed):
-                 rate x ticks since the plan, where the rate is what re-planning has measured of this
-                 agent's own model. At every re-plan that C did not force, the agent compares the stale plan
-                 with the fresh one at that state: the most any difference between two actions' G moved, per
-                 tick of the stale plan's age. The rate is the largest such figure, discounted by DRIFT_DECAY
-                 per re-plan so that it follows a model that learns less as it matures (none measured yet: re-plan
-                 on every tick the model changed). A stale plan that keeps its argmax with K times the expected
-                 drift to spare is used; one where an action is barely the best is not.
+                 rate x ticks since the plan, where the rate is what re-planning has measured of this agent's
+                 own model. At every re-plan that C did not force, the agent compares the stale plan with the
+                 fresh one: the most any difference between two actions' G moved, at any state, per tick of the
+                 stale plan's age. The rate is the largest such figure, discounted by DRIFT_DECAY per re-plan so
+                 that it follows a model that learns less as it matures (none measured yet: re-plan on every
+                 tick the model changed). A stale plan that keeps its argmax with K times the expected drift to
+                 spare is used; one where an action is barely the best is not. Give it a '+N' too: hits and
+                 misses force re-plans that measure nothing (C changed), so without a cap on the age a rate
+                 measured once, too low, could stand for a whole session (seen: DP-10, 5 % disagreement).
     N (int)      at most every N ticks, if the model changed (and always at a rally's first act).
-The sweep's default (experiment/spec.py) is 'outcome+256+drift:2'; its action disagreement with 'change' is
+The sweep's default (experiment/spec.py) is 'outcome+32+drift:2'; its action disagreement with 'change' is
 measured (see `audit`, bench/bench_dp_replan.py, docs/performance.md).
 
 Audit (`audit` = A > 0): on about 1 in A rally acts the agent also plans from its current model, as 'change'
@@ -99,7 +101,7 @@ def parse_replan(replan) -> Cadence:
     except ValueError:
         pass
     raise ValueError(f"replan must be 'change', an integer N >= 1, or 'outcome' with '+N' and / or '+drift:K' "
-                     f"(K > 0), e.g. 'outcome+256+drift:2'; got {replan!r}")
+                     f"(K > 0), e.g. 'outcome+32+drift:2'; got {replan!r}")
 
 
 def action_gap(g) -> float:
@@ -109,11 +111,11 @@ def action_gap(g) -> float:
     return min(mid, c) - lo if c >= lo else lo - c
 
 
-def pairwise_drift(g_old, g_new) -> float:
-    """The most any difference between two actions' G moved from one plan to the next (nats): a stale plan's
-    argmax survives as long as this stays below its action gap."""
-    d = [g_new[i] - g_old[i] for i in range(3)]
-    return max(d) - min(d)
+def pairwise_drift(G_old: np.ndarray, G_new: np.ndarray) -> float:
+    """The most any difference between two actions' G moved from one plan to the next, over all states (nats):
+    a stale plan's argmax at a state survives as long as this stays below its action gap there."""
+    d = G_new - G_old
+    return float(np.max(d.max(axis=0) - d.min(axis=0)))
 
 
 def disagrees(p_acted: np.ndarray, p_fresh: np.ndarray, tol: float = 1e-12) -> bool:
@@ -221,10 +223,10 @@ class DpAgent(ModelBasedAgent):
     def action_probabilities(self, s: int) -> np.ndarray:
         why = self._stale(s)
         if why:
-            stale, age = (self.G[:, s].tolist(), self._ticks_since_plan) if why == "learned" else (None, 0)
+            stale, age = (self.G, self._ticks_since_plan) if why == "learned" and self.cadence.drift else (None, 0)
             self.plan()
-            if stale is not None and self.cadence.drift and age > 0:
-                rate = pairwise_drift(stale, self.G[:, s].tolist()) / age
+            if stale is not None and age > 0:
+                rate = pairwise_drift(stale, self.G) / age
                 self._drift_rate = rate if self._drift_rate == math.inf else max(rate, self._drift_rate * DRIFT_DECAY)
         self._new_rally = False
         self._ticks_since_plan += 1
