@@ -3,9 +3,12 @@
     .venv/bin/python bench/bench_dp_plan.py
     chrt -f 5 .venv/bin/python bench/bench_dp_plan.py     # on a shared machine: ahead of the other processes
 
-The model is learned from a random-agent session (its observation stream, as bench/bench_agents.py
-records it, replayed through a DP agent). For T = 2, 5, 10, 20 one plan is timed from the risk K (already
-computed, the same for both):
+Two models: one learned from a random-agent session (its observation stream, as bench/bench_agents.py
+records it, replayed through a DP agent), and one a DP-5 agent learned in 25 simulated minutes of the quick
+preset's seed 9, a session that ends in one endless rally: its preferences reach log C = -790 and the EFE gap
+between the actions of one state ~860 nats, where a softmax relative to one fixed action overflows (the plan
+then takes each state's minimum as reference; model.expected_efe_into). For T = 2, 5, 10, 20 one plan is
+timed from the risk K (already computed, the same for all):
     reference  dpefe_plan_reference (generic softmax over axis 0 every step) + FactorisedB.expect_next_with on
                the dense (304 x 304) ball matrix, built for the plan (as the agent did before the sparse counts,
                it refreshed only the rows that learned; building it whole is counted separately below)
@@ -46,15 +49,28 @@ def learned_agent(horizon: int = 2):
     return agent
 
 
-def main(repeats: int = 31) -> None:
-    agent = learned_agent()
+def long_session_agent():
+    """The DP-5 agent after 25 simulated minutes of the quick preset's seed 9 (see the module docstring)."""
+    from experiment.spec import spec_from_preset
+    from rig.loop import run_session
+    from rig_interfaces.config import SessionConfig
+
+    spec = spec_from_preset("quick")
+    group = {g.name: g for g in spec.groups}["DP-5"]
+    agent = make_agent("dp", **dict(group.params))
+    run_session(SessionConfig(seed=9, agent="dp", minutes=25.0, agent_params=dict(group.params)), agent=agent)
+    return agent
+
+
+def time_plans(agent, repeats: int) -> None:
     B, prefs = agent.B, agent.prefs
     Bb, Bp = B.ball_matrix(), B.paddle_matrix()
     K = risk_all_states(B, prefs, Bb, Bp)
     nz = np.count_nonzero(B.ball)
+    G = dpefe_plan_factorised(K, B, 20)
     print(f"learned ball counts: {nz} non-zero of {B.ball.size} ({100 * nz / B.ball.size:.1f} %), "
-          f"<= {max(len(B.ball_successors(b)[0]) for b in range(B.ball.shape[0]))} per row")
-
+          f"<= {max(len(B.ball_successors(b)[0]) for b in range(B.ball.shape[0]))} per row; "
+          f"largest EFE gap within a state at T = 20: {float(np.max(G.max(axis=0) - G.min(axis=0))):.0f} nats")
     variants = {
         "reference": lambda T: dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T)[0],
         "fused": lambda T: dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T)[0],
@@ -71,14 +87,23 @@ def main(repeats: int = 31) -> None:
                 variants[n](T)
                 times[n].append((time.perf_counter() - t0) * 1e3)
         med = {n: statistics.median(times[n]) for n in names}
-        diff = float(np.max(np.abs(variants["reference"](T) - variants["sparse"](T))))
+        with np.errstate(all="ignore"):
+            diff = float(np.max(np.abs(variants["reference"](T) - variants["sparse"](T))))
         print(f"{T:3d} " + " ".join(f"{med[n]:12.3f}" for n in names)
               + f" {med['reference'] / med['sparse']:10.2f}x {diff:16.2e}")
+
+
+def main(repeats: int = 31) -> None:
+    print("model 1: learned from a random-agent session")
+    time_plans(learned_agent(), repeats)
+    print("\nmodel 2: DP-5, 25 minutes into an endless rally")
+    time_plans(long_session_agent(), repeats)
+    B = learned_agent().B
     t0 = time.perf_counter()
     for _ in range(repeats):
         B.ball_matrix()
-    print(f"building the dense ball matrix once: {(time.perf_counter() - t0) / repeats * 1e3:.3f} ms")
-    print("the agent's whole plan() (risk + recursion), median ms:")
+    print(f"\nbuilding the dense ball matrix once: {(time.perf_counter() - t0) / repeats * 1e3:.3f} ms")
+    print("the agent's whole plan() (risk + recursion) on model 1, median ms:")
     for T in (2, 5, 10, 20):
         a = learned_agent(T)
         times = []

@@ -39,8 +39,8 @@ VIAS = ("in-process", "graph")
 # ~3x as often; 1.2-3.9 % with 'outcome' alone). Every sweep measures it again on its own sessions: DP groups
 # audit ~1 in DP_SWEEP_AUDIT rally acts (agent parameter `audit`; it changes nothing the session does) and
 # `rig report` prints the rates. `--dp-replan change` restores the agent default, `--dp-audit 0` turns it off.
-DP_SWEEP_REPLAN = "outcome+32+drift:2"
-DP_SWEEP_AUDIT = 64
+DP_SWEEP_REPLAN = "outcome+64+drift:1"
+DP_SWEEP_AUDIT = 128
 
 
 class SweepError(ValueError):

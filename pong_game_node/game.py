@@ -71,7 +71,11 @@ class Action(enum.IntEnum):
 
     @property
     def thrust(self) -> float:
-        return (PADDLE_THRUST, -PADDLE_THRUST, 0.0)[self.value]
+        return _THRUST[self.value]
+
+
+_THRUST = (PADDLE_THRUST, -PADDLE_THRUST, 0.0)  # by action value
+_ACTION_VALUES = frozenset(Action)
 
 
 class Phase(enum.IntEnum):
@@ -169,13 +173,15 @@ class PongGame:
         tick = s.tick + 1
         if s.phase == Phase.WAIT:
             self._wait_left -= 1
-            if self._wait_left > 0:
-                self._state = replace(s, tick=tick, event=Event.NONE)
+            if self._wait_left > 0:  # (the constructor, not dataclasses.replace: ~3x cheaper, half the ticks wait)
+                self._state = GameState(tick, s.phase, s.ball_x, s.ball_y, s.ball_vx, s.ball_vy, s.paddle_y,
+                                        s.paddle_v, Event.NONE, s.rally, s.rally_hits, s.total_hits)
             else:
                 self._state = self._serve(tick, s.paddle_y, s.paddle_v, s.rally + 1, s.total_hits)
             return self._state
 
-        thrust = Action(action).thrust
+        # = Action(action).thrust without building the enum member each tick; anything else raises as Action() does
+        thrust = _THRUST[action] if action in _ACTION_VALUES else Action(action).thrust
         paddle_v = (1.0 - PADDLE_FRICTION) * s.paddle_v + thrust
         paddle_y = s.paddle_y + paddle_v
         if paddle_y < PADDLE_MIN_Y or paddle_y > PADDLE_MAX_Y:

@@ -116,15 +116,15 @@ class AuthorsDpAgent(DpAgent):
         self.plans += 1
         self._plan_ms = (time.perf_counter() - t0) * 1e3
 
-    def _stale(self) -> bool:
+    def _stale(self, s: int) -> str:
         if self.plan_per_rally:
-            return self.G is None or self._new_rally
-        return super()._stale()
+            return "forced" if self.G is None or self._new_rally else ""
+        return super()._stale(s)  # (this class's own plans measure no drift: '+drift:K' re-plans on every change)
 
     def action_probabilities(self, s: int) -> np.ndarray:
         if not (self._own_plan or self.twice):
             return super().action_probabilities(s)
-        if self._stale():
+        if self._stale(s):
             self.plan()
         self._new_rally = False
         self._ticks_since_plan += 1

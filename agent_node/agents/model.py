@@ -292,25 +292,24 @@ class FactorisedB:
         return slot
 
     def _ball_csr_structure(self):
-        """The CSR structure of BallExpectation's (304 x 305) matrix: per row its successors in column order,
-        then column 304 (the prior), as a scipy csr_array whose values each BallExpectation supplies; with, per
-        entry, its source in [flat slot counts..., a] and its row. Rebuilt only when a new successor appeared
-        since the last call."""
+        """The CSR structure of BallExpectation's (304 x 305) matrix, (indptr, indices, source, rows): row b holds
+        its successors in slot order, then column 304 (the prior); per entry, its source in [flat slot counts...,
+        a] and its row. Rebuilt only when a new successor appeared since the last call, from a mask over the slot
+        table (no sort: the CSR kernel does not need sorted columns)."""
         if self._csr_cache is None or self._csr_cache[0] != self._succ_version:
-            from scipy.sparse import csr_array  # here, not at import: only DP planning needs it
-
-            n = np.array(self._succ_n, dtype=np.intp) + 1  # entries per row: the successors and the prior
-            rows = np.repeat(np.arange(N_BALL, dtype=np.intp), n)
-            indptr = np.concatenate([[0], np.cumsum(n)])
-            slot = np.arange(indptr[-1]) - np.repeat(indptr[:-1], n)  # 0 .. n_b within each row
-            last = slot == (n - 1)[rows]  # the prior entry closes each row
-            source = np.where(last, N_BALL * self._succ_cap, rows * self._succ_cap + slot)
-            col = np.append(self._succ_col.ravel(), N_BALL)[source]
-            order = np.lexsort((col, rows))  # canonical CSR: columns ascending within each row (the prior last)
-            source, col = source[order], col[order]
-            matrix = csr_array((np.zeros(len(col)), col.astype(np.int32), indptr.astype(np.int32)),
-                               shape=(N_BALL, N_BALL + 1))
-            self._csr_cache = (self._succ_version, (matrix, source, rows))
+            cap = self._succ_cap
+            n = np.array(self._succ_n, dtype=np.intp)
+            used = np.ones((N_BALL, cap + 1), dtype=bool)  # the slots, then the prior entry in the last column
+            np.less(np.arange(cap), n[:, None], out=used[:, :cap])
+            flat = np.flatnonzero(used)  # row by row, the slots in order, the prior last
+            cols = np.full((N_BALL, cap + 1), N_BALL, dtype=np.int32)
+            cols[:, :cap] = self._succ_col
+            sources = np.full((N_BALL, cap + 1), N_BALL * cap, dtype=np.intp)
+            sources[:, :cap] = np.arange(N_BALL * cap).reshape(N_BALL, cap)
+            indptr = np.zeros(N_BALL + 1, dtype=np.int32)
+            np.cumsum(n + 1, out=indptr[1:])
+            structure = (indptr, cols.ravel()[flat], sources.ravel()[flat], flat // (cap + 1))
+            self._csr_cache = (self._succ_version, structure)
         return self._csr_cache[1]
 
     def ball_successors(self, b: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -420,7 +419,7 @@ class BallExpectation:
     plan (the counts change every tick)."""
 
     def __init__(self, B: FactorisedB) -> None:
-        self._matrix, source, rows = B._ball_csr_structure()
+        self._indptr, self._indices, source, rows = B._ball_csr_structure()
         # entry values: the count of each successor slot, or a for the prior column (index 304 * cap of the
         # source), over Z of the entry's row
         numerators = np.append(B._succ_cnt.ravel(), B.prior / N_BALL)
@@ -430,24 +429,24 @@ class BallExpectation:
     def augmented(self, V_aug: np.ndarray, out: np.ndarray = None) -> np.ndarray:
         """E[V] from V_aug (305, k) whose last row is the column sum of the first 304 rows (into `out`, (304, k),
         if given)."""
-        # the CSR structure is shared by every snapshot of the same counts' structure (building a csr_array
-        # costs more than a product); this snapshot's values go in just before its product
-        matrix = self._matrix
+        # the CSR structure is shared by every snapshot of the same counts' structure; only the values are this one's
         if _csr_matvecs is None or not V_aug.flags.c_contiguous:
-            matrix.data = self.data
-            product = matrix @ V_aug
+            from scipy.sparse import csr_array
+
+            product = csr_array((self.data, self._indices, self._indptr), shape=(N_BALL, N_BALL + 1)) @ V_aug
             if out is None:
                 return product
             out[...] = product
             return out
-        # scipy's own CSR kernel, called as `matrix @ V_aug` calls it, without the ~10 us of argument checks
-        # and dispatch around it (a DP-20 plan makes 19 of these products); it adds into a zeroed output
+        # scipy's own CSR kernel, called as `matrix @ V_aug` calls it, without building a csr_array per plan and
+        # without the argument checks and dispatch around it (a DP-20 plan makes 19 of these products); it adds
+        # into a zeroed output
         if out is None:
             out = np.zeros((N_BALL, V_aug.shape[1]))
         else:
             out.fill(0.0)
-        _csr_matvecs(N_BALL, N_BALL + 1, V_aug.shape[1], matrix.indptr, matrix.indices, self.data,
-                     V_aug.ravel(), out.ravel())
+        _csr_matvecs(N_BALL, N_BALL + 1, V_aug.shape[1], self._indptr, self._indices, self.data, V_aug.ravel(),
+                     out.ravel())
         return out
 
     def __call__(self, V: np.ndarray) -> np.ndarray:
