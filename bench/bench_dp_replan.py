@@ -3,7 +3,7 @@
 DP_SWEEP_REPLAN); the sweep itself then measures it on its own sessions (the agent's `audit`; `rig report`).
 
     .venv/bin/python bench/bench_dp_replan.py [--seeds 3] [--horizons 2,5,10,20]
-                                              [--policies outcome,outcome+4,outcome+8]
+                                              [--policies outcome,outcome+4,outcome+64+drift:1]
 
 Each session is the sweep's (70 episodes, stimulus condition, in-process) with the DP agent's audit on every
 rally act (audit = 1): on each act the agent also plans from its current model, as the every-tick default
@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--horizons", default="2,5,10,20")
-    ap.add_argument("--policies", default="outcome,outcome+4,outcome+8")
+    ap.add_argument("--policies", default="outcome,outcome+4,outcome+64+drift:1")
     ap.add_argument("--episodes", type=int, default=70)
     args = ap.parse_args()
     seeds = range(args.first_seed, args.first_seed + args.seeds)

@@ -30,14 +30,14 @@ PRESETS: Dict[str, dict] = {
 # runner's business (experiment.executors.run_sweep), not the spec's.
 VIAS = ("in-process", "graph")
 # DP-T groups re-plan after every hit / miss, at every rally start, wherever the stale plan's best action at the
-# state acted in leads the second by at most 2x the drift the agent has measured of its own plans since then, and
-# at least every 256 ticks ('outcome+256+drift:2', agent_node/agents/dpefe.py), not on every tick (the dp agent's
-# own default, 'change', ~6x the DP groups' CPU time). The plan gives Q(u|s) for every state, so the agent
+# state acted in leads the second by no more than the drift the agent has measured of its own plans since then,
+# and at least every 64 ticks ('outcome+64+drift:1', agent_node/agents/dpefe.py), not on every tick (the dp
+# agent's own default, 'change', ~8-14x as many plans). The plan gives Q(u|s) for every state, so the agent
 # always acts on its current observation; the cadence only decides how stale the model behind that plan may be.
-# Measured with bench/bench_dp_replan.py (every act audited, 4 seeds x DP-2/5/10/20; docs/performance.md): the
-# argmax action differs from every-tick planning's on ~0.1 % of acts (0.2-0.3 % with 'outcome+4', which plans
-# ~3x as often; 1.2-3.9 % with 'outcome' alone). Every sweep measures it again on its own sessions: DP groups
-# audit ~1 in DP_SWEEP_AUDIT rally acts (agent parameter `audit`; it changes nothing the session does) and
+# Measured with bench/bench_dp_replan.py (every act audited, seeds 0-3 x DP-2/5/10/20; docs/performance.md): the
+# argmax action differs from every-tick planning's on 0.02-0.06 % of acts (0.2-0.3 % with 'outcome+4', which
+# plans 2-3.5x as often; 1-3 % with 'outcome' alone). Every sweep measures it again on its own sessions: DP
+# groups audit ~1 in DP_SWEEP_AUDIT rally acts (agent parameter `audit`; it changes nothing the session does) and
 # `rig report` prints the rates. `--dp-replan change` restores the agent default, `--dp-audit 0` turns it off.
 DP_SWEEP_REPLAN = "outcome+64+drift:1"
 DP_SWEEP_AUDIT = 128
@@ -69,7 +69,7 @@ _GROUP_RE = re.compile(r"^(DP|CFL)-(\d+)$", re.IGNORECASE)
 
 
 def check_dp_replan(dp_replan) -> str:
-    """A DP re-planning cadence as the dp agent takes it ('change', 'outcome[+N][+new][+margin:D]', N), normalised."""
+    """A DP re-planning cadence as the dp agent takes it ('change', 'outcome[+N][+drift:K]', N), normalised."""
     try:
         return str(parse_replan(dp_replan))
     except ValueError as exc:

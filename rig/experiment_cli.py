@@ -86,11 +86,11 @@ def add_parsers(sub) -> None:
                          "(slow; for a few seeds; must run inside `unshare -n`)")
     ex.add_argument("--dp-replan", type=_dp_replan, default=DP_SWEEP_REPLAN, metavar="CADENCE",
                     help=f"when DP-T groups re-plan (default {DP_SWEEP_REPLAN}: after every hit / miss, at rally "
-                         f"starts, where the plan's best action at the state acted in leads the next by at most 2x "
-                         f"the drift the agent measured of its own plans since that plan was made, and at least "
-                         f"every 256 ticks; ~0.1 %% of acts differ from every-tick planning): outcome[+N][+drift:K], "
-                         f"N, or change (whenever the model changed, i.e. every tick: the dp agent's own default, "
-                         f"~6x the DP groups' CPU time)")
+                         f"starts, where the plan's best action at the state acted in leads the next by at most the "
+                         f"drift the agent measured of its own plans since that plan was made, and at least every "
+                         f"64 ticks; ~0.05 %% of acts differ from every-tick planning): outcome[+N][+drift:K], N, or "
+                         f"change (whenever the model changed, i.e. every tick: the dp agent's own default, 8-14x "
+                         f"the plans)")
     ex.add_argument("--dp-audit", type=_non_negative_int, default=DP_SWEEP_AUDIT, metavar="A",
                     help=f"DP groups compare their action with every-tick planning on ~1 in A rally acts (default "
                          f"{DP_SWEEP_AUDIT}; 0 = off); `rig report` prints the disagreement. It changes nothing the "

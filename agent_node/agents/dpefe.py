@@ -30,7 +30,7 @@ Re-planning cadence (`replan`): the plan is recomputed before an act when it is 
                  misses force re-plans that measure nothing (C changed), so without a cap on the age a rate
                  measured once, too low, could stand for a whole session (seen: DP-10, 5 % disagreement).
     N (int)      at most every N ticks, if the model changed (and always at a rally's first act).
-The sweep's default (experiment/spec.py) is 'outcome+32+drift:2'; its action disagreement with 'change' is
+The sweep's default (experiment/spec.py) is 'outcome+64+drift:1'; its action disagreement with 'change' is
 measured (see `audit`, bench/bench_dp_replan.py, docs/performance.md).
 
 Audit (`audit` = A > 0): on about 1 in A rally acts the agent also plans from its current model, as 'change'
@@ -101,7 +101,7 @@ def parse_replan(replan) -> Cadence:
     except ValueError:
         pass
     raise ValueError(f"replan must be 'change', an integer N >= 1, or 'outcome' with '+N' and / or '+drift:K' "
-                     f"(K > 0), e.g. 'outcome+32+drift:2'; got {replan!r}")
+                     f"(K > 0), e.g. 'outcome+64+drift:1'; got {replan!r}")
 
 
 def action_gap(g) -> float:
@@ -137,7 +137,7 @@ class DpAgent(ModelBasedAgent):
         self.horizon = as_int("horizon", horizon, lo=1)
         self.plan_precision = as_float("plan_precision", plan_precision, lo=0.0)
         self.cadence = parse_replan(replan)
-        # as given, normalised: 'change', 'outcome[+N][+new][+margin:D]' or the integer N
+        # as given, normalised: 'change', 'outcome[+N][+drift:K]' or the integer N
         self.replan = self.cadence.every if self.cadence.mode == "every" else str(self.cadence)
         self.audit = as_int("audit", audit, lo=0)
         super().__init__(**model)
