@@ -448,3 +448,37 @@ def test_the_ball_expectation_gives_the_same_numbers_through_scipys_kernel_and_t
     public = model.BallExpectation(B).augmented(V_aug)
     np.testing.assert_allclose(direct, public, rtol=1e-14, atol=1e-12)
     np.testing.assert_allclose(direct, B.ball_matrix() @ V, rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("T", [1, 2, 5, 10, 20])
+def test_the_separable_plan_equals_the_reference_plan(T, seed):
+    """dpefe_plan_separable (what DpAgent runs for per-modality C: a 304-vector and a 3 x 8 recursion) gives the
+    reference's G for every state and action, at 1e-9, for any plan precision."""
+    from agent_node.agents.model import (FactorisedB, OneStepRisk, dpefe_plan_reference, dpefe_plan_separable,
+                                         risk_all_states)
+    B, prefs = learned_model(seed)
+    Bb, Bp = B.ball_matrix(), B.paddle_matrix()
+    K = risk_all_states(B, prefs, Bb, Bp)
+    kb, kp = OneStepRisk(B, prefs).parts()
+    np.testing.assert_allclose(kb[None, :, None] + kp[:, None, :], K.reshape(3, 304, 8), rtol=1e-12, atol=1e-12)
+    for precision in (1.0, 0.0, 0.3, 4.0):
+        G_ref, _ = dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T, precision)
+        np.testing.assert_allclose(dpefe_plan_separable(kb, kp, B, T, precision), G_ref, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("pref, ball_blind", [("modality", True), ("joint", False)])
+def test_with_per_modality_preferences_the_dp_action_does_not_depend_on_the_ball(pref, ball_blind):
+    """The consequence of the separable plan (docs/agents.md): with per-modality C the action distribution at
+    (ball, paddle) is the same for every ball state; with a joint C it is not (the premise that the test can
+    tell them apart)."""
+    from agent_node.agents.model import softmax3
+    agent = make_agent("dp", horizon=5, pref=pref)
+    agent.reset(np.random.default_rng(0))
+    for item in wandering_stream(2, n=600):
+        agent.learn(item) if isinstance(item, str) else agent.act(item)
+    agent.plan()
+    G = agent.G.reshape(3, 304, 8)
+    p = np.array([[softmax3(G[:, b, q].tolist(), 1.0) for b in range(304)] for q in range(8)])  # (8, 304, 3)
+    spread = float(np.max(p.max(axis=1) - p.min(axis=1)))
+    assert (spread < 1e-9) if ball_blind else (spread > 1e-3)

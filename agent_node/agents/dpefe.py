@@ -10,7 +10,11 @@ then u ~ sigma(ln E - precision * G_0(. | s_now)). T = 1 is one-step planning (G
 The risk is summed over modalities once per step and the future term is taken once over the JOINT next
 state, so nothing is counted three times (docs/authors_code.md, defect 5). The expectation B_u^T v uses the
 factorised B: the sparse ball counts (model.BallExpectation) then (8 x 8) per action, never a dense
-2432 x 2432 x 3 tensor (model.dpefe_plan_factorised).
+2432 x 2432 x 3 tensor (model.dpefe_plan_factorised). With per-modality C (the default, as in the paper) the
+risk is a ball part plus an action-and-paddle part, and so is every step of the recursion: the plan is then a
+304-vector recursion plus a (3 x 8) one (model.dpefe_plan_separable), the same numbers at a fraction of the
+cost. It follows that the action distribution depends on the paddle bin only, never on the ball's state:
+with ball dynamics no action changes, ball outcomes are no action's consequence (docs/agents.md).
 
 Re-planning cadence (`replan`): the plan is recomputed before an act when it is stale:
     'change'     (default) whenever B or C changed since the last plan. B learns every tick, so in practice
@@ -50,7 +54,8 @@ from typing import Optional
 
 import numpy as np
 
-from agent_node.agents.model import OneStepRisk, dpefe_plan_factorised, risk_all_states, softmax3
+from agent_node.agents.model import (OneStepRisk, dpefe_plan_factorised, dpefe_plan_separable, risk_all_states,
+                                     softmax3)
 from agent_node.agents.model_agent import ModelBasedAgent
 from agent_node.agents.params import as_float, as_int
 from agent_node.decoding import Outcome
@@ -179,12 +184,13 @@ class DpAgent(ModelBasedAgent):
 
     def _fresh_plan(self) -> np.ndarray:
         """G_0 from the current model (stores nothing but the risk / ball-factor caches of that same model)."""
-        if self._risk is not None:
+        if self._risk is not None:  # per-modality C: the risk, and so every step of the plan, is separable
             if self._risk.B is not self.B or self._risk.prefs is not self.prefs:
                 self._risk = OneStepRisk(self.B, self.prefs)  # the model objects were replaced
-            K = self._risk.all_states()
-        else:  # joint C: the risk needs the dense ball factor
-            K = risk_all_states(self.B, self.prefs, self._ball_matrix(), self.B.paddle_matrix())
+            kb, kp = self._risk.parts()
+            return dpefe_plan_separable(kb, kp, self.B, self.horizon, self.plan_precision)
+        # joint C: the risk needs the dense ball factor, and the plan every joint state
+        K = risk_all_states(self.B, self.prefs, self._ball_matrix(), self.B.paddle_matrix())
         return dpefe_plan_factorised(K, self.B, self.horizon, self.plan_precision)
 
     def _ball_matrix(self) -> np.ndarray:

@@ -498,6 +498,41 @@ def dpefe_plan_factorised(K: np.ndarray, B: FactorisedB, horizon: int, plan_prec
     return G
 
 
+def dpefe_plan_separable(kb: np.ndarray, kp: np.ndarray, B: FactorisedB, horizon: int,
+                         plan_precision: float = 1.0) -> np.ndarray:
+    """G_0 of dpefe_plan where the risk is separable, K(u, (b, p)) = kb(b) + kp(u, p): per-modality C, whose two
+    ball modalities do not depend on the action (OneStepRisk.parts), on the factorised B. Then every G_t is
+    separable too, G_t(u, b, p) = gb_t(b) + gp_t(u, p), with
+
+        gb_t      = kb + P_ball gb_{t+1}                            (P_ball's rows sum to 1)
+        gp_t(u,p) = kp(u, p) + sum_p' P(p' | p, u) vp_{t+1}(p')
+        vp(p')    = sum_u sigma(-plan_precision gp(., p'))_u gp(u, p')
+
+    because the softmax over u at (b', p') does not see the additive gb(b'): v_{t+1}(b', p') = gb(b') + vp(p'),
+    and its expectation under P(b' | b) P(p' | p, u) is (P_ball gb)(b) + sum_p' P(p' | p, u) vp(p'). So a plan
+    is a 304-vector recursion (one sparse mat-vec per step) and a (3 x 8) one: the same numbers as
+    dpefe_plan_factorised (~1e-12; tests) at a fraction of its cost.
+
+    A consequence for the science (docs/agents.md): G(u | b, p) - G(u' | b, p) does not depend on the ball
+    state, so neither does the DP agent's action distribution. With this generative model (ball dynamics that
+    no action changes, a risk summed per modality) the planner steers the paddle by its own bin and its learned
+    paddle preferences alone."""
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    gb, gp = kb, kp
+    if horizon > 1:
+        ball = BallExpectation(B)
+        Bp = B.paddle_matrix()  # (3, 8, 8) [u, p, p']
+        V_aug = np.empty((N_BALL + 1, 1))
+        for _ in range(horizon - 1):
+            vp = expected_efe(gp, plan_precision)  # (8,): the softmax over the three actions per paddle bin
+            V_aug[:N_BALL, 0] = gb
+            V_aug[N_BALL, 0] = gb.sum()
+            gb = kb + ball.augmented(V_aug)[:, 0]
+            gp = kp + Bp @ vp
+    return (gb[None, :, None] + gp[:, None, :]).reshape(N_ACTIONS, N_STATES)
+
+
 # exp() of exponents in [-EXP_SAFE, EXP_SAFE] is a normal double times any EFE of this model; beyond, the softmax
 # relative to STAY would overflow, or exp() return subnormal numbers (exponents below about -708: ~100x slower)
 EXP_SAFE = 600.0
@@ -578,8 +613,9 @@ class OneStepRisk:
         self.cross_y[b] += self._ly[b2 % N_BALL_Y]
         self.cross_p[u, p] += self._lp[p2]
 
-    def all_states(self) -> np.ndarray:
-        """K[u, s] for every action and joint state, (3, 2432), from the same sums (= risk_all_states)."""
+    def parts(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(kb, kp): the risk of the two ball modalities per ball state (304,), which no action changes, and the
+        paddle modality's per action and paddle bin (3, 8); K[u, (b, p)] = kb[b] + kp[u, p]."""
         if self._version != self.prefs.version or self._b_version != self.B.version:
             self.refresh()
         B = self.B
@@ -587,6 +623,11 @@ class OneStepRisk:
         kb = (B.S_ball_x + B.S_ball_y - self.cross_x - self.cross_y) / z - 2.0 * np.log(z)  # (304,)
         zp = B.paddle_n + B.prior
         kp = (B.S_paddle - self.cross_p) / zp - np.log(zp)  # (3, 8)
+        return kb, kp
+
+    def all_states(self) -> np.ndarray:
+        """K[u, s] for every action and joint state, (3, 2432), from the same sums (= risk_all_states)."""
+        kb, kp = self.parts()
         return (kb[None, :, None] + kp[:, None, :]).reshape(N_ACTIONS, N_STATES)
 
     def __call__(self, s: int):
