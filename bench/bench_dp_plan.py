@@ -13,9 +13,12 @@ timed from the risk K (already computed, the same for all):
                the dense (304 x 304) ball matrix, built for the plan (as the agent did before the sparse counts,
                it refreshed only the rows that learned; building it whole is counted separately below)
     fused      dpefe_plan (fused 3-action softmax) + the same dense expect_next_with
-    sparse     dpefe_plan_factorised, what DpAgent runs: the fused softmax into reused buffers, the ball
-               expectation from the sparse counts FactorisedB keeps as it learns (model.BallExpectation, no
-               CSR build from the dense counts), the paddle factor as one batched product; G_0 only
+    sparse     dpefe_plan_factorised, what DpAgent runs for a joint C: the fused softmax into reused buffers,
+               the ball expectation from the sparse counts FactorisedB keeps as it learns
+               (model.BallExpectation, no CSR build from the dense counts), the paddle factor as one batched
+               product; G_0 only
+    separable  dpefe_plan_separable, what DpAgent runs for per-modality C (the default): the same G from a
+               304-vector and a (3 x 8) recursion, the risk being a ball part plus a paddle-and-action part
 Repeats alternate the variants; the median per variant is reported in ms, with the largest |G_0| difference
 from the reference. Then the agent's whole plan() (risk K, ball expectation, recursion) per horizon.
 """
@@ -33,7 +36,8 @@ import numpy as np  # noqa: E402
 
 from agent_node.agents import make_agent  # noqa: E402
 from agent_node.agents.model import (  # noqa: E402
-    FactorisedB, dpefe_plan, dpefe_plan_factorised, dpefe_plan_reference, risk_all_states,
+    FactorisedB, OneStepRisk, dpefe_plan, dpefe_plan_factorised, dpefe_plan_reference, dpefe_plan_separable,
+    risk_all_states,
 )
 from bench.bench_agents import record_stream  # noqa: E402
 
@@ -66,6 +70,7 @@ def time_plans(agent, repeats: int) -> None:
     B, prefs = agent.B, agent.prefs
     Bb, Bp = B.ball_matrix(), B.paddle_matrix()
     K = risk_all_states(B, prefs, Bb, Bp)
+    kb, kp = OneStepRisk(B, prefs).parts()
     nz = np.count_nonzero(B.ball)
     G = dpefe_plan_factorised(K, B, 20)
     print(f"learned ball counts: {nz} non-zero of {B.ball.size} ({100 * nz / B.ball.size:.1f} %), "
@@ -75,10 +80,11 @@ def time_plans(agent, repeats: int) -> None:
         "reference": lambda T: dpefe_plan_reference(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T)[0],
         "fused": lambda T: dpefe_plan(K, lambda v: FactorisedB.expect_next_with(Bb, Bp, v), T)[0],
         "sparse": lambda T: dpefe_plan_factorised(K, B, T),
+        "separable": lambda T: dpefe_plan_separable(kb, kp, B, T),
     }
     names = list(variants)
     print(f"{'T':>3s} " + " ".join(f"{n + ' ms':>12s}" for n in names)
-          + f" {'ref/sparse':>11s} {'max |dG| sparse':>16s}")
+          + f" {'ref/separable':>14s} {'max |dG| sparse':>16s} {'max |dG| separable':>19s}")
     for T in (2, 5, 10, 20):
         times = {n: [] for n in names}
         for rep in range(repeats):
@@ -88,9 +94,10 @@ def time_plans(agent, repeats: int) -> None:
                 times[n].append((time.perf_counter() - t0) * 1e3)
         med = {n: statistics.median(times[n]) for n in names}
         with np.errstate(all="ignore"):
-            diff = float(np.max(np.abs(variants["reference"](T) - variants["sparse"](T))))
+            ref = variants["reference"](T)
+            diff = {n: float(np.max(np.abs(ref - variants[n](T)))) for n in ("sparse", "separable")}
         print(f"{T:3d} " + " ".join(f"{med[n]:12.3f}" for n in names)
-              + f" {med['reference'] / med['sparse']:10.2f}x {diff:16.2e}")
+              + f" {med['reference'] / med['separable']:13.2f}x {diff['sparse']:16.2e} {diff['separable']:19.2e}")
 
 
 def main(repeats: int = 31) -> None:
