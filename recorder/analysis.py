@@ -4,6 +4,7 @@ from __future__ import annotations
 import bisect
 import json
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
@@ -41,8 +42,6 @@ def read_session_log(path: str) -> SessionLog:
     """Single pass over a complete or truncated log; decodes every message, keeps events and diagnostics.
 
     Raises LogFileError for a corrupt, empty or non-MCAP file (nothing of a damaged log is analysed)."""
-    from mcap.reader import make_reader
-
     log = LogReader(path)
     counts: Dict[str, int] = {t: 0 for t in c.TOPIC_TYPES}
     events, end_stats = [], None
@@ -67,17 +66,34 @@ def read_session_log(path: str) -> SessionLog:
                 continue
         counts[rec.topic] += 1
     complete = log.check.kind == "complete"
-    config: Dict[str, object] = {}
-    if complete:
-        with open(path, "rb") as f:
-            for meta in make_reader(f).iter_metadata():
-                if meta.name == "session":
-                    config = {k: _json_or_str(v) for k, v in meta.metadata.items()}
+    config = _session_metadata(path, log) if complete else {}
     episodes = episodes_from_events(in_tick_order(events))
     neural.window_s = float(config.get("tick_s", DEFAULT_TICK_S))
     return SessionLog(path, complete, episodes, counts, end_stats, config,
                       diagnostics_at_episode_ends(diagnostics, episodes), log.undecodable, log.unknown_schema,
                       log.check, neural if neural.windows or neural.pulses_delivered else None)
+
+
+METADATA_PSEUDO_TOPIC = "(session metadata)"  # where a damaged metadata record is counted as undecodable
+
+
+def _session_metadata(path: str, log) -> Dict[str, object]:
+    """The session's configuration from the file's "session" metadata record, or {} if that record is damaged
+    (counted as undecodable under METADATA_PSEUDO_TOPIC): the messages of a file whose metadata was hit are
+    still read. The file check validates messages and chunks, not the metadata record."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    config: Dict[str, object] = {}
+    try:
+        with open(path, "rb") as f:
+            for meta in make_reader(f).iter_metadata():
+                if meta.name == "session":
+                    config = {k: _json_or_str(v) for k, v in meta.metadata.items()}
+    except (McapError, ValueError, KeyError, EOFError, UnicodeDecodeError, struct.error):
+        log.count_undecodable(METADATA_PSEUDO_TOPIC)
+        return {}
+    return config
 
 
 def _add_neural(neural: NeuralLog, topic: str, msg) -> None:

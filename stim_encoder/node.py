@@ -5,6 +5,8 @@ refused (counted, logged) and replaced by an empty frame, so the closed loop nev
 """
 from __future__ import annotations
 
+import time
+
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -13,6 +15,14 @@ from rig_interfaces.config import build_encoder
 from rig_interfaces.qos import rig_qos
 from rig_interfaces.runtime import counted_warning, declare_session_config, drain, spin_node, status_pipe
 from rig_interfaces.status import Status
+
+
+# At the session's start only, frames wait until this many subscriptions (the agent's and the recorder's) are
+# matched, or MATCH_WAIT_S passed: a frame published before the agent's subscription is matched on this side is
+# lost, and in LOCKSTEP the game then waits out its timeout for the answer. The game starts once it sees every
+# role in the graph, but under load this process can learn of the agent's subscription later than the game.
+MATCH_SUBSCRIBERS = 2
+MATCH_WAIT_S = 5.0
 
 
 class StimEncoderNode(Node):
@@ -27,6 +37,10 @@ class StimEncoderNode(Node):
         self.frame_pub = self.create_publisher(c.import_type(c.FRAME_TOPIC), c.FRAME_TOPIC, qos)
         self.create_subscription(c.import_type(c.STATE_TOPIC), c.STATE_TOPIC, self.on_state, qos)
         self.status = status_pipe(self, self.cfg)
+        self._held = []  # frame messages of the first states, until the subscriptions are matched
+        self._linked = False
+        self._hold_since = None
+        self._flush_timer = None
 
     def on_state(self, msg) -> None:
         try:
@@ -36,9 +50,30 @@ class StimEncoderNode(Node):
             return
         refused_before = self.encoder.refused
         for frame in self.encoder.encode(state):
-            self.frame_pub.publish(c.frame_to_msg(frame, self.sim_clock))
+            self._held.append(c.frame_to_msg(frame, self.sim_clock))
+        self._flush()
         if self.encoder.refused > refused_before:
             counted_warning(self, self.bad_input, "refused_frames", self.encoder.last_refusal, every=1000)
+
+    def _flush(self) -> None:
+        """Publish the held frames, in order, once linked; until then re-check every 10 ms."""
+        if not self._held:
+            return
+        if not self._linked:
+            now = time.monotonic()
+            self._hold_since = self._hold_since or now
+            self._linked = (self.frame_pub.get_subscription_count() >= MATCH_SUBSCRIBERS
+                            or now - self._hold_since >= MATCH_WAIT_S)
+            if not self._linked:
+                if self._flush_timer is None:
+                    self._flush_timer = self.create_timer(0.01, self._flush)
+                return
+        if self._flush_timer is not None:
+            self._flush_timer.cancel()
+            self._flush_timer = None
+        for msg in self._held:
+            self.frame_pub.publish(msg)
+        self._held.clear()
 
     def close(self) -> None:
         self.status.send(Status.DONE, bad_input=self.bad_input)

@@ -474,3 +474,22 @@ def test_the_chunk_layout_the_tests_rely_on():
         path = clean_log(Path(d) / "s.mcap", chunk_per_rally=True)
         assert len(chunk_offsets(path)) == len(RALLIES)
         assert struct.unpack("<B", path.read_bytes()[chunk_offsets(path)[0]:][:1])[0] == 0x06
+
+
+def test_a_damaged_metadata_record_is_counted_and_the_messages_are_still_read():
+    """Found by the test above: overwriting the opcode of the session's metadata record leaves a file the check
+    calls complete (it validates messages and chunks) whose metadata index points at a record that is not
+    metadata. The reader must not crash: no configuration, one undecodable count, every message read."""
+    from recorder.analysis import METADATA_PSEUDO_TOPIC
+    clean = clean_bytes()
+    meta_at = next(p for p in record_starts(clean) if clean[p] == 0x0C)  # the Metadata record's opcode
+    data = clean[:meta_at] + b"\x01" + clean[meta_at + 1:]
+    with tempfile.TemporaryDirectory() as d:
+        good, bad = Path(d) / "good.mcap", Path(d) / "bad.mcap"
+        good.write_bytes(clean)
+        bad.write_bytes(data)
+        assert check_file(str(bad)).kind == "complete"
+        ref, log = read_session_log(str(good)), read_session_log(str(bad))
+        assert ref.config and not log.config
+        assert log.undecodable == {METADATA_PSEUDO_TOPIC: 1}
+        assert log.counts == ref.counts and log.episodes == ref.episodes
