@@ -6,6 +6,7 @@ frame's. The agent and its typed parameters come from the session configuration 
 """
 from __future__ import annotations
 
+import rig_interfaces.startup  # noqa: F401  first: run as a process, a stop during the imports below exits quietly
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -14,8 +15,9 @@ from agent_node.player import AgentPlayer, RefusedFrame
 from rig_interfaces import contract as c
 from rig_interfaces.config import build_agent
 from rig_interfaces.qos import reader_qos, rig_qos
+from rig_interfaces.matching import wait_until_matched
 from rig_interfaces.runtime import (authentic, counted_warning, declare_session_config, drain, session_trust,
-                                    spin_node, status_pipe, wait_until_matched)
+                                    spin_node, status_pipe)
 from rig_interfaces.services import NODE_OPTIONS, ParameterGuard
 from rig_interfaces.status import Status
 
@@ -51,7 +53,7 @@ class AgentNode(Node):
             return
         if action is not None:
             if not self.work_done:  # the game and the recorder take the commands, the recorder the diagnostics
-                wait_until_matched(((self.cmd_pub, 2), (self.diag_pub, 1)))
+                wait_until_matched(self, ((self.cmd_pub, 2), (self.diag_pub, 1)))
             sign = self.trust.sign
             self.cmd_pub.publish(sign(c.CMD_TOPIC, c.cmd_to_msg(action, msg.header.stamp)))
             self.work_done += 1

@@ -2,6 +2,7 @@
 
     PYTHONPATH=$PWD /tmp/clvenv/bin/python bench/bench_cl_bridge.py bench            # work per frame, speed
     PYTHONPATH=$PWD /tmp/clvenv/bin/python bench/bench_cl_bridge.py evidence --seeds 20 --minutes 4
+    unshare -n sh -c 'ip link set lo up; .venv-cl/bin/python bench/bench_cl_bridge.py graph --minutes 1'
 
 Needs Python >= 3.12 with cl-sdk >= 1.0.0 (the `cl` extra). Each session is the rig's in-process loop (the game
 and the encoder built by rig_interfaces.config, as rig/loop.py builds them) with the bridge in place of the
@@ -12,6 +13,11 @@ by the contract's threshold (rig_interfaces.contract.CMD_THRESHOLD), exactly as 
 
 bench:    per frame, the bridge's own work (scheduler + gate + decode) and the device's (SDK calls and the
           simulator producing the window), in us; accelerated sessions per minute at the given length.
+graph:    ticks/s through the ROS 2 graph (`rig run --agent cl`, LOCKSTEP, culture source) for each culture
+          model, each way of waiting on cl-sdk's simulator (RIG_CL_SIM_WAITS: spin = the SDK's own busy wait,
+          polite = cl_bridge.sim_waits) and each rclpy executor (RIG_EXECUTOR: classic, events), with the CPU
+          each process spent per tick while the game played, the CPU model and /proc/loadavg; and whether every
+          variant gave the same table (DDS needs loopback: run it inside `unshare -n`, as above).
 evidence: hits per rally over N seeds for the noise source, the culture (with and without plasticity) and the
           rig's random agent (rig.loop.run_session), with a paired comparison against random.
 """
@@ -20,8 +26,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +39,7 @@ from typing import Dict, List, Optional
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from procfs import cpu_model, loadavg  # noqa: E402  bench/procfs.py (this script's folder is on sys.path)
 
 
 from cl_bridge.bridge import ClBridge  # noqa: E402
@@ -255,6 +266,134 @@ def evidence(args) -> None:
                                                "per_serve": per_serve, "detail": detail}, indent=1))
 
 
+# ------------------------------------------------------------------------------------------ through the graph
+GRAPH_PROCESSES = {"cl_bridge.node": "bridge", "cl-data-producer": "producer", "pong_game_node": "game",
+                   "stim_encoder": "encoder", "recorder.node": "recorder", "rig.cli": "rig"}
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+
+class CpuSampler(threading.Thread):
+    """Samples the CPU time (user + system) of the session's processes (named by GRAPH_PROCESSES, found by their
+    command line, which holds `marker`) every `period_s`: a series per process, read after the session."""
+
+    def __init__(self, marker: str, period_s: float = 0.1) -> None:
+        super().__init__(daemon=True)
+        self.marker, self.period_s = marker, period_s
+        self.series: Dict[str, List] = {}  # pid -> [(t, cpu_s)], its name in self.names
+        self.names: Dict[str, str] = {}
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.wait(self.period_s):
+            now = time.monotonic()
+            for pid in os.listdir("/proc"):
+                if not pid.isdigit():
+                    continue
+                try:
+                    with open(f"/proc/{pid}/cmdline", "rb") as f:
+                        cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
+                    if self.marker not in cmd:
+                        continue
+                    name = next((v for k, v in GRAPH_PROCESSES.items() if k in cmd), None)
+                    if name is None:
+                        continue
+                    with open(f"/proc/{pid}/stat") as f:
+                        fields = f.read().rsplit(")", 1)[1].split()
+                except OSError:
+                    continue
+                self.names[pid] = name
+                self.series.setdefault(pid, []).append((now, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS))
+
+    def cpu_between(self, t0: float, t1: float) -> Dict[str, float]:
+        """CPU seconds each named process spent in [t0, t1] (linear between samples)."""
+        def at(series, t):
+            if t <= series[0][0]:
+                return series[0][1]
+            for (ta, ca), (tb, cb) in zip(series, series[1:]):
+                if ta <= t <= tb:
+                    return ca + (cb - ca) * (t - ta) / (tb - ta) if tb > ta else cb
+            return series[-1][1]
+        out: Dict[str, float] = {}
+        for pid, series in self.series.items():
+            out[self.names[pid]] = out.get(self.names[pid], 0.0) + at(series, t1) - at(series, t0)
+        return out
+
+    def play_end(self) -> Optional[float]:
+        """When the encoder last worked: it works only while the game plays."""
+        ends = [next((t for (t, c), (_, c0) in zip(reversed(s), reversed(s[:-1])) if c > c0), None)
+                for pid, s in self.series.items() if self.names[pid] == "encoder" and len(s) > 1]
+        ends = [t for t in ends if t is not None]
+        return max(ends) if ends else None
+
+
+def play_graph(seed: int, minutes: float, model: str, waits: str, executor: str, rig_python: str,
+               out: Path) -> dict:
+    """One `rig run --agent cl` session through the graph; its speed, CPU per tick while playing, and table."""
+    env = dict(os.environ, RIG_CL_SIM_WAITS=waits, RIG_EXECUTOR=executor)
+    marker = str(out)
+    cmd = [rig_python, "-m", "rig.cli", "run", "--agent", "cl", "--agent-param", "source=culture",
+           "--agent-param", f"culture_model={model}", "--minutes", f"{minutes:g}", "--seed", str(seed),
+           "--out", marker, "--no-progress"]
+    sampler = CpuSampler(marker=str(ROOT))
+    load_before = loadavg()
+    sampler.start()
+    t0 = time.monotonic()
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    sampler.stop.set()
+    sampler.join()
+    if done.returncode != 0 or not (out / "metrics.json").exists():
+        raise RuntimeError(f"rig run failed ({done.returncode}): {done.stdout[-400:]} {done.stderr[-400:]}")
+    metrics = json.loads((out / "metrics.json").read_text())
+    end = metrics["game_end_statistics"]
+    ticks, play_s = float(end["ticks"]), float(end["play_wall_s"])
+    play_end = sampler.play_end()
+    cpu = sampler.cpu_between(play_end - play_s, play_end) if play_end is not None else {}
+    return {"seed": seed, "model": model, "waits": waits, "executor": executor, "ticks": ticks, "play_s": play_s, "wall_s": wall,
+            "ticks_per_s": ticks / play_s, "ticks_per_s_wall": metrics.get("ticks_per_s_wall"),
+            "cpu_ms_per_tick": {k: v / ticks * 1e3 for k, v in cpu.items()},
+            "status": metrics.get("status"), "load_before": load_before, "load_after": loadavg(),
+            "table": [metrics.get("metrics"), (out / "episodes.csv").read_text(), metrics.get("message_counts")]}
+
+
+def graph(args) -> None:
+    rig_python = args.rig_python or next((str(p) for p in (ROOT / ".venv/bin/python",) if p.exists()),
+                                         sys.executable)
+    print(f"graph: {args.minutes:g} simulated min per session, seeds {args.seeds}, LOCKSTEP, culture source; "
+          f"CPU {cpu_model()} x {os.cpu_count()}; load {loadavg()} at the start")
+    print("  ticks/s: the game's ticks over its playing time (play_wall_s); wall: over the whole run incl. start-up;"
+          " cpu: ms of CPU per tick while the game played, per process")
+    rows = []
+    variants = [(w, e) for w in args.waits for e in args.executors]
+    with tempfile.TemporaryDirectory(prefix="bench-cl-graph-") as tmp:
+        for model in args.models:
+            for seed in args.seeds:
+                for waits, executor in variants:
+                    r = play_graph(seed, args.minutes, model, waits, executor, rig_python,
+                                   Path(tmp) / f"{model}-{seed}-{waits}-{executor}")
+                    rows.append(r)
+                    cpu = "  ".join(f"{k} {v:.2f}" for k, v in sorted(r["cpu_ms_per_tick"].items(),
+                                                                      key=lambda kv: -kv[1]))
+                    total = sum(v for k, v in r["cpu_ms_per_tick"].items() if k != "rig")
+                    print(f"  {model:10s} seed {seed:2d} waits {waits:6s} {executor:7s} {r['ticks_per_s']:6.1f} ticks/s "
+                          f"(wall {r['ticks_per_s_wall']:5.1f})  cpu/tick {total:5.2f} ms: {cpu}  "
+                          f"load {r['load_before']} -> {r['load_after']}  {r['status']}", flush=True)
+    for model in args.models:
+        for seed in args.seeds:
+            tables = [r["table"] for r in rows if r["model"] == model and r["seed"] == seed]
+            same = all(t == tables[0] for t in tables)
+            print(f"  {model} seed {seed}: every variant gave the same table, metrics and message counts: {same}")
+        for waits, executor in variants:
+            speeds = [r["ticks_per_s"] for r in rows
+                      if r["model"] == model and (r["waits"], r["executor"]) == (waits, executor)]
+            print(f"  {model:10s} waits {waits:6s} executor {executor:7s}: mean {statistics.fmean(speeds):6.1f} "
+                  f"ticks/s, range {min(speeds):.1f}-{max(speeds):.1f}, over {len(speeds)} sessions")
+    print(f"  load {loadavg()} at the end")
+    if args.json:
+        Path(args.json).write_text(json.dumps([{k: v for k, v in r.items() if k != "table"} for r in rows], indent=1))
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
@@ -267,8 +406,17 @@ def main(argv: Optional[List[str]] = None) -> None:
     e.add_argument("--first-seed", type=int, default=0)
     e.add_argument("--plasticity", action="store_true")
     e.add_argument("--json", default="")
+    g = sub.add_parser("graph")
+    g.add_argument("--minutes", type=float, default=1.0)
+    g.add_argument("--seeds", type=int, nargs="+", default=[4])
+    g.add_argument("--models", nargs="+", default=["projection", "network"], choices=["projection", "network"])
+    g.add_argument("--waits", nargs="+", default=["spin", "polite"], choices=["spin", "polite"])
+    g.add_argument("--executors", nargs="+", default=["classic"], choices=["classic", "events"],
+                   help="the rclpy executor every node spins (RIG_EXECUTOR, rig_interfaces.runtime)")
+    g.add_argument("--rig-python", default="", help="the interpreter for rig (default .venv/bin/python)")
+    g.add_argument("--json", default="")
     args = parser.parse_args(argv)
-    bench(args) if args.what == "bench" else evidence(args)
+    {"bench": bench, "evidence": evidence, "graph": graph}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -171,10 +171,12 @@ def analyse(args) -> int:
             if g not in summary:
                 continue
             entry = {"mean": summary[g]["rise_mean"], "tost_p": summary[g]["tost_p"]}
-            if g != "random agent":
+            holds = summary[g]["tost_p"] < ALPHA
+            if g != "random agent":  # C4 and C6 hold when both parts do: no rise here, and stimulus higher
                 t = stats.permutation_difference(_rises(rows, "stimulus"), _rises(rows, g), 10000, seed=0)
                 entry.update({"stimulus_minus_this": t.difference, "p": t.p})
-            entry["holds"] = bool(summary[g]["tost_p"] < ALPHA)
+                holds = holds and t.p < ALPHA and t.difference > 0
+            entry["holds"] = bool(holds)
             contrasts[f"{label} {g}: no rise (TOST)"] = entry
     (path / "contrasts.json").write_text(json.dumps({"groups": summary, "contrasts": contrasts}, indent=1,
                                                     default=lambda x: None))

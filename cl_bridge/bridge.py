@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Protocol, Sequence
+from typing import Callable, Dict, List, Optional, Protocol, Sequence
 
 import numpy as np
 
@@ -59,14 +59,14 @@ class ClBridge:
     from frame to frame, so frames must come in the order the encoder sends them."""
 
     def __init__(self, settings: BridgeSettings, layout: ElectrodeLayout, device: Device,
-                 limits: Optional[ClLimits] = None) -> None:
+                 limits: Optional[ClLimits] = None, realtime: bool = False) -> None:
         limits = limits if limits is not None else ClLimits()
         window_us = device.frames_per_window * FRAME_US
         if window_us != limits.window_us:
             raise ValueError(f"the device's window of {device.frames_per_window} frames is {window_us} us, "
                              f"not the rig's {limits.window_us} us")
         self.settings, self.layout, self.device, self.limits = settings, layout, device, limits
-        self.scheduler = PulseScheduler(layout, settings, window_us, limits.min_interval_us)
+        self.scheduler = PulseScheduler(layout, settings, window_us, limits.min_interval_us, by_time=realtime)
         self.gate = PulseGate(limits, layout.stimulable_channels)
         self.refused: Counter = Counter()  # reason -> pulses, since creation (gate and device)
         self.delivered = 0
@@ -77,11 +77,15 @@ class ClBridge:
         -> the number of pulses dropped."""
         return self.scheduler.drop_held()
 
-    def on_frame(self, frame: Frame, window_start_ts: int, read_ts: Optional[int] = None) -> BridgeStep:
-        """read_ts: where the decoded window starts, if not at the stimulated one (REALTIME: the latest complete
-        window, so that no answer waits for the window to pass)."""
+    def on_frame(self, frame: Frame, window_start_ts: int, read_ts: Optional[int] = None,
+                 read: Optional[Callable[[], np.ndarray]] = None, floor_ts: Optional[int] = None) -> BridgeStep:
+        """read_ts: where the decoded window starts, if not at the stimulated one. read: REALTIME, where a tiling
+        reader records every window (cl_bridge.realtime): an answered frame decodes read()'s counts, and no
+        frame reads a window of its own (spike_counts is then None). floor_ts: REALTIME, the earliest onset that
+        keeps the SDK's timestamp order (cl_bridge.realtime.order_floor)."""
         skipped_before = Counter(self.scheduler.skipped)
-        planned = self.scheduler.plan(frame, window_start_ts * FRAME_US)  # on the device's clock, in us
+        floor_us = None if floor_ts is None else int(floor_ts) * FRAME_US
+        planned = self.scheduler.plan(frame, window_start_ts * FRAME_US, floor_us)  # the device's clock, in us
         admitted, refused = self.gate.admit(planned, window_start_ts * FRAME_US)
         delivered = self.device.stimulate(admitted, window_start_ts) if admitted else 0
         given = admitted
@@ -92,7 +96,10 @@ class ClBridge:
         self.delivered += delivered
         counts, motor = None, None
         kind = FrameKind(frame.kind)
-        if kind in READ_WINDOW:
+        if read is not None:
+            if kind in ANSWERED:
+                motor = decode_motor(check_spike_counts(read()), self.layout)
+        elif kind in READ_WINDOW:
             counts = check_spike_counts(self.device.read_spike_counts(
                 window_start_ts if read_ts is None else read_ts, self.device.frames_per_window))
             if kind in ANSWERED:

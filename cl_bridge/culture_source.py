@@ -21,6 +21,11 @@ from cl.sim import DataSourceBatch, DataSourceSpike, DataSourceStim, SimulatorDa
 
 from cl_bridge.culture import CHANNEL_COUNT, CultureLayout
 from cl_bridge.cultures import DEFAULT_MODEL, make_culture
+from cl_bridge.sim_waits import install_simulator_waits
+
+# this module is imported by the simulator's producer process: its wait for the next read sleeps rather than
+# spins (cl_bridge.sim_waits), so that an idle producer leaves the graph's nodes their CPU
+install_simulator_waits(("cl._sim._data_producer",))
 
 __all__ = ["CultureSource", "make_source"]
 

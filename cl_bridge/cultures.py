@@ -11,8 +11,10 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Optional
 
+import numpy as np
+
 from cl_bridge.culture import Culture, CultureLayout, CultureParams
-from cl_bridge.network import NetworkCulture, NetworkParams
+from cl_bridge.network import NetworkCulture, NetworkParams, sensory_motor_mapping
 
 PROJECTION, NETWORK = "projection", "network"
 MODELS = (PROJECTION, NETWORK)
@@ -31,3 +33,13 @@ def make_culture(layout: Optional[CultureLayout] = None, seed: int = 0, params: 
     if check_model(model) == NETWORK:
         return NetworkCulture(layout, seed, NetworkParams.from_dict(params or {}), plasticity)
     return Culture(layout, seed, CultureParams.from_dict(params or {}), plasticity)
+
+
+def input_motor_mapping(culture) -> np.ndarray:
+    """(16 inputs s0..s7 p0..p7, 2 motor regions up, down): how strongly each input electrode drives each motor
+    read-out, as the model defines it (docs/culture.md, "The sensory -> motor mapping"): for the network, the
+    summed direct E -> E weight from the neurons an input electrode records onto those of each motor region
+    (network.sensory_motor_mapping); for the projection, its projection weights (a copy)."""
+    if isinstance(culture, NetworkCulture):
+        return sensory_motor_mapping(culture)
+    return np.array(culture.weights, dtype=float)

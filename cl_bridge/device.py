@@ -30,7 +30,9 @@ after a miss) makes the producer generate the whole gap: cheap with a light sour
 trivial source, 0.5 s with the SDK's noise source, measured here), so the device simply reads through gaps.
 
 In realtime the device's clock runs on its own: stimulate at a window that starts at least `lead_us` in the
-future (`next_window_start`) and read the latest complete window (`latest_window_start`).
+future, no pulse before the last plan run (`ordered_window_start`, cl_bridge.realtime), and read the windows of
+a grid that tiles the clock (`read_windows`); `next_window_start` and `latest_window_start` remain for a caller
+without the tiling.
 
 Plans run in timestamp order (cl-sdk documents RunTimestampOrderError for a plan run at a timestamp not newer
 than one already queued). One plan per distinct run timestamp carries every pulse that starts then. In
@@ -62,6 +64,8 @@ import numpy as np
 from cl_bridge.hardware import (CHANNEL_COUNT, FORBIDDEN_CHANNELS, FRAME_US, FRAMES_PER_SECOND, FRAMES_PER_WINDOW,
                                 MIN_LEAD_US, SIMULATOR_STEP_US)
 from cl_bridge.faults import ORDER_REASON, FaultKind, fault_kind, pulse_refusal_reason
+from cl_bridge.realtime import (RUN_GUARD_FRAMES, IntervalAccount, LandingAccount, order_floor,
+                                stim_window_start)
 from cl_bridge.safety import ClLimits, PulseGate
 from cl_bridge.settings import CULTURE_SOURCE, DEVICE_SOURCE, NOISE_SOURCE
 
@@ -157,6 +161,11 @@ class ClDevice(AbstractContextManager):
         self._last_run_at: Optional[int] = None
         self.halted = False
         self.reading_since: Optional[float] = None  # monotonic time the pending read started (the watchdog's)
+        self._restore_publisher: Optional[Callable[[], None]] = None  # sim_waits.quiet_stim_publisher's undo
+        self.read_account = IntervalAccount()  # REALTIME: the frames read_windows() has read (coverage)
+        self.landing = LandingAccount()  # REALTIME: the pulses given, as the SDK records them, against their plans
+        self.record = None  # the device's own recording (cl_bridge.neural_record), once started
+        self.before_read: Optional[Callable[[int], None]] = None  # the record's pace, in accelerated time
 
     # ------------------------------------------------------------------------------------------ lifecycle
     @classmethod
@@ -189,6 +198,10 @@ class ClDevice(AbstractContextManager):
         if self.simulator:
             self._configure_environment()
             self._choose_simulated_source()
+            if self.accelerated:  # the reader's wait for the producer sleeps rather than spins (sim_waits)
+                from cl_bridge.sim_waits import install_simulator_waits
+
+                install_simulator_waits(("cl._sim._data_buffer",))
         else:  # a CL1: the data are the neurons'; nothing of cl.sim is imported or configured
             if self.accelerated:
                 raise DeviceError("LOCKSTEP needs cl-sdk's simulator (accelerated time); on a CL1 play in REALTIME "
@@ -206,6 +219,11 @@ class ClDevice(AbstractContextManager):
         self._design, self._channel_set = cl.StimDesign, cl.ChannelSet
         self._context = cl.open()
         self._neurons = self._context.__enter__()
+        if self.simulator and self.accelerated:  # the SDK's heartbeat thread does not poll for the stims that
+            # read() publishes itself; put back at close (sim_waits)
+            from cl_bridge.sim_waits import quiet_stim_publisher
+
+            self._restore_publisher = quiet_stim_publisher()
         self.origin = int(self._neurons.timestamp()) + self.readout_lag
         _log.info("CL device open: %s, source=%s accelerated=%s origin=%d",
                   "simulator" if self.simulator else "hardware", self.source, self.accelerated, self.origin)
@@ -257,10 +275,28 @@ class ClDevice(AbstractContextManager):
             if root not in sys.path:
                 sys.path.insert(0, root)
 
+    def start_record(self, directory: str, raw_samples: bool, anchor: Mapping[str, Any],
+                     attributes: Optional[Mapping[str, Any]] = None):
+        """The device's own recording of the session (cl_bridge.neural_record: spikes, stimulations, the rig's
+        events; raw samples only if asked), paced by every read in accelerated time. -> the record, or None where
+        the device cannot record (logged)."""
+        from cl_bridge.neural_record import start_record
+
+        anchor = dict(anchor, origin=self.origin, readout_lag=self.readout_lag, frames_per_window=FRAMES_PER_WINDOW,
+                      frames_per_second=FRAMES_PER_SECOND)
+        self.record = start_record(self._neurons, directory, raw_samples=raw_samples, accelerated=self.accelerated,
+                                   simulator=bool(self.simulator), anchor=anchor, attributes=dict(attributes or {}))
+        if self.record is not None and self.accelerated:
+            self.before_read = self.record.pace
+        return self.record
+
     def close(self) -> None:
         """Stop all stimulation and release the device. Safe to call twice."""
         if self._neurons is None:
             return
+        if self.record is not None:  # before cl.open()'s context ends (its close would stop it without a bound)
+            self.before_read = None
+            self.record.stop("device closed", faulted=self.halted)
         try:
             self.interrupt_all()
         except Exception as error:  # a broken device is still released (below), and the caller told
@@ -268,8 +304,13 @@ class ClDevice(AbstractContextManager):
             raise
         finally:
             context, self._context, self._neurons = self._context, None, None
-            if context is not None:
-                context.__exit__(None, None, None)
+            restore, self._restore_publisher = self._restore_publisher, None
+            try:
+                if context is not None:
+                    context.__exit__(None, None, None)
+            finally:
+                if restore is not None:
+                    restore()
 
     def __enter__(self) -> "ClDevice":
         return self.open() if self._neurons is None else self
@@ -308,6 +349,17 @@ class ClDevice(AbstractContextManager):
         does not make the first of them late."""
         return self.timestamp() + self.readout_lag + -(-int(margin_us) // FRAME_US)
 
+    @property
+    def last_run_at(self) -> Optional[int]:
+        """The run timestamp of the last plan handed to the SDK (None before the first)."""
+        return self._last_run_at
+
+    def ordered_window_start(self) -> Tuple[int, Optional[int]]:
+        """REALTIME: (the next window to stimulate, the earliest onset in it): its first pulse can still be
+        placed, and no pulse before the floor, so every plan runs after the last one run (cl_bridge.realtime)."""
+        return (stim_window_start(self.timestamp(), self.readout_lag),
+                order_floor(self._last_run_at, self.readout_lag))
+
     def latest_window_start(self, n_frames: int = FRAMES_PER_WINDOW) -> int:
         """REALTIME: the start of the latest complete window of n_frames (readable without waiting)."""
         return self.timestamp() - int(n_frames) + self.readout_lag
@@ -344,6 +396,8 @@ class ClDevice(AbstractContextManager):
             if not self.accelerated:
                 delivered = self._run_plans(neurons, by_run)
                 self.delivered_total += delivered
+                for pulse in self.last_delivered:  # REALTIME: read_windows() checks them against the record
+                    self.landing.planned(window_start_ts + int(round(pulse.at_us)) // FRAME_US, int(pulse.channel))
                 return delivered
             # accelerated time: held with the window's other plans until it is read, then run in timestamp order
             if self._pending_window is not None and self._pending_window != window_start_ts:
@@ -372,10 +426,11 @@ class ClDevice(AbstractContextManager):
         """One plan per run timestamp, in increasing order, none at or before the last one run and none in the
         past; the SDK's per-plan rejections counted. -> pulses handed to the SDK."""
         now = int(neurons.timestamp())
+        guard = 0 if self.accelerated else RUN_GUARD_FRAMES  # REALTIME: the clock moves on during the call
         delivered = late = out_of_order = 0
         for run_at in sorted(by_run):
             group = by_run[run_at]
-            if run_at < now:
+            if run_at < now + guard:
                 late += len(group)  # the SDK would run it now, i.e. late: refuse instead
                 continue
             if self._last_run_at is not None and run_at <= self._last_run_at:
@@ -384,6 +439,9 @@ class ClDevice(AbstractContextManager):
             plan = neurons.create_stim_plan()
             for pulse, lead in group:
                 plan.stim(int(pulse.channel), self._design_for(pulse), lead_time_us=lead)
+            if guard and run_at < int(neurons.timestamp()) + guard:  # REALTIME: the clock moved while it was built
+                late += len(group)
+                continue
             try:
                 plan.run(at_timestamp=run_at)
             except ValueError as error:  # the SDK's own limits: the gate should make this unreachable
@@ -450,6 +508,8 @@ class ClDevice(AbstractContextManager):
         if n_frames <= 0:
             raise DeviceError(f"n_frames must be > 0, got {n_frames!r}")
         self.flush()  # accelerated time: the window's plans, before the producer makes its frames
+        if self.before_read is not None:  # the neural record keeps up with the producer (neural_record.pace)
+            self.before_read(int(from_ts) - self.readout_lag + int(n_frames))
         self.reading_since = time.monotonic()
         try:
             result = neurons.read(int(n_frames), int(from_ts) - self.readout_lag, analysis=True)
@@ -460,6 +520,37 @@ class ClDevice(AbstractContextManager):
         if not channels:
             return np.zeros(CHANNEL_COUNT, dtype=np.int64)
         return np.bincount(np.asarray(channels, dtype=np.int64), minlength=CHANNEL_COUNT)[:CHANNEL_COUNT]
+
+
+    def read_windows(self, starts: Sequence[int], n_frames: int = FRAMES_PER_WINDOW) -> np.ndarray:
+        """REALTIME: the spike counts of consecutive windows [s, s + n_frames) for each start s (each start
+        n_frames after the one before), in one SDK read, as int64 (len(starts), 64). Unlike read_spike_counts
+        the windows are the device's frames as given (no readout lag): the tiler lays them. Blocks until the
+        last frame exists. Every read is entered in `read_account`."""
+        neurons = self._require_open()
+        starts = [int(s) for s in starts]
+        if not starts or n_frames <= 0:
+            raise DeviceError(f"read_windows needs windows and n_frames > 0, got {len(starts)}, {n_frames!r}")
+        if any(b - a != n_frames for a, b in zip(starts, starts[1:])):
+            raise DeviceError("read_windows needs consecutive windows")
+        total = len(starts) * int(n_frames)
+        self.reading_since = time.monotonic()
+        try:
+            result = neurons.read(total, starts[0], analysis=True)
+        finally:
+            self.reading_since = None
+        self.read_account.add(starts[0], starts[0] + total)
+        for stim in result.stims:
+            self.landing.seen(int(stim.timestamp), int(stim.channel))
+        self.landing.read_up_to(starts[0] + total - self.frames_per_window)  # a window's grace: plans still pending
+        counts = np.zeros((len(starts), CHANNEL_COUNT), dtype=np.int64)
+        if result.spikes:
+            at = np.fromiter((int(s.timestamp) for s in result.spikes), dtype=np.int64, count=len(result.spikes))
+            ch = np.fromiter((int(s.channel) for s in result.spikes), dtype=np.int64, count=len(result.spikes))
+            k = (at - starts[0]) // int(n_frames)
+            inside = (k >= 0) & (k < len(starts)) & (ch >= 0) & (ch < CHANNEL_COUNT)
+            np.add.at(counts, (k[inside], ch[inside]), 1)
+        return counts
 
 
 def _sdk_version() -> str:

@@ -115,6 +115,28 @@ def charge_efficacy(charge_pc: float, half_pc: float, slope_pc: float) -> float:
     return 1.0 / (1.0 + math.exp(-(charge_pc - half_pc) / slope_pc))
 
 
+def _ee_synapses(connected_ee: np.ndarray, n: int) -> Tuple[tuple, tuple]:
+    """The E -> E synapses, grouped by source (`out`) and by target (`in`): (start, synapse, other neuron) where
+    synapse is the index into the flattened (n, n) weight matrix and group i spans start[i]:start[i + 1]."""
+    pre, post = np.nonzero(connected_ee)  # sorted by source
+    by_post = np.lexsort((pre, post))
+    starts_out = np.searchsorted(pre, np.arange(connected_ee.shape[0] + 1))
+    starts_in = np.searchsorted(post[by_post], np.arange(connected_ee.shape[1] + 1))
+    return ((starts_out, pre * n + post, post), (starts_in, (pre * n + post)[by_post], pre[by_post]))
+
+
+def _gather(groups: tuple, neurons: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """The synapses (and their other ends) of the given neurons' groups, one group after another."""
+    starts, syn, other = groups
+    if neurons.size == 1:
+        i = int(neurons[0])
+        return syn[starts[i]:starts[i + 1]], other[starts[i]:starts[i + 1]]
+    lo, hi = starts[neurons], starts[neurons + 1]
+    size = hi - lo
+    at = np.repeat(lo - np.cumsum(size) + size, size) + np.arange(int(size.sum()))
+    return syn[at], other[at]
+
+
 class NetworkCulture:
     """The network's state and its two operations, in CL frames: `stimulate` (pulses in time order) and
     `spikes(from_ts, n_frames)` (the recorded spikes in that range, in time order; ranges never go back)."""
@@ -144,8 +166,8 @@ class NetworkCulture:
         jitter = rng.uniform(0.5, 1.5, size=(n, n))  # synapses differ in strength
         self.weights = (connected * scale * jitter).astype(np.float32)
         self.connected = connected
-        self._w_cap = np.zeros((self.n_e, self.n_e), dtype=np.float32)  # STDP keeps E->E in [0, cap]
-        self._w_cap[connected[:self.n_e, :self.n_e]] = p.w_max_factor * p.w_ee
+        self._w_max = np.float32(p.w_max_factor * p.w_ee)  # STDP keeps every E->E synapse in [0, w_max]
+        self._ee_out, self._ee_in = _ee_synapses(connected[:self.n_e, :self.n_e], n)
         # electrodes: what each records, what each pulse kicks
         electrodes = electrode_positions_um(p.electrode_pitch_um)
         de = np.linalg.norm(self.positions[:, None, :] - electrodes[None, :, :], axis=2)  # (n, 64)
@@ -154,19 +176,36 @@ class NetworkCulture:
         self.channel_of = np.where(de[np.arange(n), nearest] <= p.recording_radius_um, nearest, -1)
         self._kick_of = [self._stimulated(de[:, c]) for c in range(CHANNEL_COUNT)]
         # state
-        self.v = rng.uniform(0, 1, n).astype(np.float32)
+        # the state that decays every step, in one buffer so that one multiply decays it all: the potentials, then
+        # (only used with plasticity) the STDP traces; `v` and `_trace` are views of it (write them in place,
+        # never rebind them)
+        self._state = np.zeros(n + self.n_e, dtype=np.float32)
+        self._state[:n] = rng.uniform(0, 1, n).astype(np.float32)
+        self.v = self._state[:n]
         self._decay = np.float32(math.exp(-1.0 / p.membrane_tau_ms))
         self._refractory_steps = max(1, int(round(p.refractory_ms)))
         self._resources = np.ones(n)
         self._u = np.where(np.arange(n) < self.n_e, p.depression_u, 1.0)  # inhibitory synapses do not depress
         self._recovery_steps = np.where(np.arange(n) < self.n_e, p.depression_recovery_s / STEP_S, 1e-9)
         self._last_spike = np.full(n, -10**9, dtype=np.int64)
-        self._trace = np.zeros(self.n_e, dtype=np.float32)  # STDP: sum over past spikes of exp(-age / tau)
+        self._trace = self._state[n:]  # STDP: sum over past spikes of exp(-age / tau)
         self._trace_decay = np.float32(math.exp(-1.0 / p.stdp_tau_ms))
+        self._state_decay = np.concatenate([np.full(n, self._decay, np.float32),
+                                            np.full(self.n_e, self._trace_decay, np.float32)])
         self._a_plus = np.float32(p.stdp_a_plus * p.w_ee)
         self._a_minus = np.float32(p.stdp_a_plus * p.stdp_ratio * p.w_ee)
+        # per neuron, its outgoing then its incoming E -> E synapses, with the signed rate of each: -A- x the
+        # target's trace (x + (-a t) is x - a t exactly), +A+ x the source's
+        (so, syn_o, oth_o), (si, syn_i, oth_i) = self._ee_out, self._ee_in
+        order = [np.r_[np.arange(so[i], so[i + 1]), len(syn_o) + np.arange(si[i], si[i + 1])] for i in range(self.n_e)]
+        order = np.concatenate(order).astype(np.int64) if order else np.zeros(0, np.int64)
+        self._ee_both_start = so + si
+        self._ee_both_syn = np.r_[syn_o, syn_i][order]
+        self._ee_both_other = np.r_[oth_o, oth_i][order]
+        self._ee_both_rate = np.r_[np.full(len(syn_o), -self._a_minus, np.float32),
+                                   np.full(len(syn_i), self._a_plus, np.float32)][order]
         self._syn = None  # the synaptic input of the next step (1 ms delay)
-        self._recent: List[np.ndarray] = []  # spikes of the last refractory steps
+        self._recent: List[Tuple[int, np.ndarray]] = []  # (step, neurons) of the spikes still refractory
         self._kicks: Dict[int, np.ndarray] = {}  # step -> stimulation kick per neuron
         self._step: Optional[int] = None
         self._emitted_to: Optional[int] = None
@@ -175,6 +214,9 @@ class NetworkCulture:
         self._noise_block = (-1, None)
         self._last_pulse: Tuple[int, int] = (-1, -1)
         self.stats = {"pulses": 0, "spikes": 0, "late": 0}
+        # optional observer of every spike, recorded or not: called as on_spikes(steps, neurons) with two int64
+        # arrays (1 ms step, neuron index), once per stepped range; None (the default) costs nothing
+        self.on_spikes = None
 
     # ------------------------------------------------------------------------------------------ stimulation
     def _stimulated(self, distance_um: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -240,31 +282,44 @@ class NetworkCulture:
         return self._noise_block[1]
 
     def _run(self, start: int, end: int) -> None:
-        """Advance the network over steps [start, end)."""
+        """Advance the network over steps [start, end).
+
+        Written for speed, not for reading: tests/cl_network_reference.py holds the same step done plainly, and
+        tests/test_cl_network.py checks the two give the same spikes, potentials and weights bit for bit. Every
+        float32 operation of the plain step is done here too, in the same order, on the values it can change:
+        one multiply decays potentials and traces together, a step without a spike ends after one maximum, the
+        refractory clamp touches only neurons that fired in the last steps, STDP only existing synapses."""
         v, w, n_e = self.v, self.weights, self.n_e
+        plastic = self.plasticity
+        state, decay = (self._state, self._state_decay) if plastic else (v, self._decay)
+        kicks, recent, refractory = self._kicks, self._recent, self._refractory_steps
+        peak = np.maximum.reduce
         fired_steps: List[int] = []
         fired_all: List[np.ndarray] = []
-        plastic = self.plasticity
+        noise, block_end = None, start
         for s in range(start, end):
-            block, row = divmod(s, NOISE_BLOCK_STEPS)
-            v *= self._decay
-            v += self._noise(block)[row]
+            if s >= block_end:  # a new block of noise
+                block = s // NOISE_BLOCK_STEPS
+                noise, block_end = self._noise(block), (block + 1) * NOISE_BLOCK_STEPS
+                base = block * NOISE_BLOCK_STEPS
+            state *= decay
+            v += noise[s - base]
             if self._syn is not None:
                 v += self._syn
                 self._syn = None
-            kick = self._kicks.pop(s, None)
-            if kick is not None:
-                v += kick
-            for r in self._recent:
-                v[r] = 0.0
-            fired = np.flatnonzero(v >= 1.0)
-            if plastic:
-                self._trace *= self._trace_decay
-            if len(self._recent) >= self._refractory_steps:
-                self._recent.pop(0)
-            self._recent.append(fired)
-            if fired.size == 0:
+            if kicks:
+                kick = kicks.pop(s, None)
+                if kick is not None:
+                    v += kick
+            if recent:
+                while recent and recent[0][0] < s - refractory:
+                    recent.pop(0)
+                for _, r in recent:
+                    v[r] = 0.0
+            if peak(v) < 1.0:
                 continue
+            fired = (v >= 1.0).nonzero()[0]
+            recent.append((s, fired))
             v[fired] = 0.0
             # Tsodyks-Markram depression: resources recover since the last spike, then this spike uses a part
             since = s - self._last_spike[fired]
@@ -283,20 +338,29 @@ class NetworkCulture:
     def _stdp(self, fe: np.ndarray) -> None:
         """Pair-based STDP on E -> E synapses with the traces of earlier spikes (this step's pairs none):
         a spiking neuron's outgoing synapses are depressed by its targets' traces (post before pre), its
-        incoming ones potentiated by their sources' traces (pre before post)."""
+        incoming ones potentiated by their sources' traces (pre before post). Only existing synapses are
+        touched (an absent one is 0 and would stay 0): first all the outgoing ones, then the incoming."""
         if fe.size == 0:
             return
-        w_ee, cap, trace = self.weights[:self.n_e, :self.n_e], self._w_cap, self._trace
-        out = w_ee[fe] - self._a_minus * trace
-        w_ee[fe] = np.minimum(np.maximum(out, 0.0), cap[fe])
-        inc = w_ee[:, fe] + self._a_plus * trace[:, None]
-        w_ee[:, fe] = np.minimum(np.maximum(inc, 0.0), cap[:, fe])
+        flat, trace, w_max = self.weights.reshape(-1), self._trace, self._w_max
+        if fe.size == 1:  # one neuron: its outgoing and incoming synapses are apart, so one update does both
+            i = int(fe[0])
+            a, b = self._ee_both_start[i], self._ee_both_start[i + 1]
+            syn, other, rate = self._ee_both_syn[a:b], self._ee_both_other[a:b], self._ee_both_rate[a:b]
+            flat[syn] = np.minimum(np.maximum(flat[syn] + rate * trace[other], 0.0), w_max)
+        else:
+            syn, other = _gather(self._ee_out, fe)
+            flat[syn] = np.minimum(np.maximum(flat[syn] - self._a_minus * trace[other], 0.0), w_max)
+            syn, other = _gather(self._ee_in, fe)
+            flat[syn] = np.minimum(np.maximum(flat[syn] + self._a_plus * trace[other], 0.0), w_max)
         trace[fe] += 1.0
 
     def _record(self, steps: List[int], fired: List[np.ndarray]) -> None:
         neurons = np.concatenate(fired)
         step = np.repeat(np.asarray(steps, dtype=np.int64), [f.size for f in fired])
         self.stats["spikes"] += int(neurons.size)
+        if self.on_spikes is not None:
+            self.on_spikes(step, neurons)
         ch = self.channel_of[neurons]
         seen = ch >= 0
         neurons, step, ch = neurons[seen], step[seen], ch[seen]

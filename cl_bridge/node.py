@@ -23,6 +23,7 @@ session INCOMPLETE naming it, and makes the bridge exit 1.
 """
 from __future__ import annotations
 
+import rig_interfaces.startup  # noqa: F401  first: run as a process, a stop during the imports below exits quietly
 import math
 import threading
 import time
@@ -31,12 +32,17 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.task import Future
 
 from cl_bridge.bridge import ANSWERED, BridgeStep, ClBridge, FrameHorizon
-from cl_bridge.faults import ClockWatchdog, describe
+from cl_bridge.faults import ORDER_REASON, ClockWatchdog, describe
+from cl_bridge.hardware import FRAME_US, WINDOW_US
+from cl_bridge.motor import check_spike_counts, decode_motor
+from cl_bridge.pulses import SKIP_LOST
+from cl_bridge.realtime import IntervalAccount, SessionStamp, WindowReader
 from rig_interfaces import contract as c
 from rig_interfaces.config import bridge_settings, bridge_setup
 from rig_interfaces.qos import rig_qos
+from rig_interfaces.matching import wait_until_matched
 from rig_interfaces.runtime import (authentic, counted_warning, declare_session_config, drain, session_trust,
-                                    spin_node, status_pipe, wait_until_matched)
+                                    spin_node, status_pipe)
 from rig_interfaces.seeding import session_streams
 from rig_interfaces.services import LIFECYCLE_OPTIONS, LifecycleGuard, ParameterGuard
 from rig_interfaces.status import Status
@@ -53,6 +59,10 @@ class ClBridgeNode(LifecycleNode):
         self.settings = bridge_settings(self.cfg)
         self.layout = self.limits = None  # taken at configure: a layout the bridge must not use fails it
         self.realtime = self.declare_parameter("mode", "lockstep").value == "realtime"
+        # the device's own recording goes to this folder (the session's; '' = none): cl_bridge.neural_record
+        self.record_dir = self.declare_parameter("record_dir", "").value
+        self.record = None
+        self._device_info = None  # what the orchestrator was told of the device (metrics.json devices.agent)
         self.sim_clock = c.SimClock(self.cfg.tick_s)
         # the furthest a frame may lie ahead of the last frame answered as planned: the longest silence of a
         # session (the wait after a miss) and a second, growing with the time since that answer (FrameHorizon)
@@ -67,6 +77,10 @@ class ClBridgeNode(LifecycleNode):
         self.device_refused = {}  # the device's refusals by reason, taken when it is closed
         self.device, self.bridge, self.active = None, None, False
         self.cmd_pub = self.spikes_pub = self.stim_pub = self.frame_sub = None
+        # REALTIME (cl_bridge.realtime): a reader that tiles the device's time, its timer, the session's stamps
+        self.reader, self.read_timer, self.session_stamp = None, None, SessionStamp()
+        self.read_account, self.realtime_summary = IntervalAccount(), None
+        self.landing = None
         # rclpy's own parameter and lifecycle services are off (LIFECYCLE_OPTIONS): a request could reconfigure
         # the bridge, and an unregistered transition raised and killed it. Served instead: reads, and the
         # emergency stop (deactivate, shutdown, ~/emergency_stop), obeyed from anyone; everything else refused.
@@ -108,18 +122,57 @@ class ClBridgeNode(LifecycleNode):
         except Exception as exc:  # no device, no session
             return self._refuse_start(f"cannot open the CL device: {type(exc).__name__}: {exc}")
         try:
-            self.bridge = ClBridge(self.settings, self.layout, self.device, self.limits)
+            self.bridge = ClBridge(self.settings, self.layout, self.device, self.limits, realtime=self.realtime)
             self._create_endpoints()
         except Exception as exc:
             self._release()
             return self._refuse_start(f"cannot configure the bridge: {type(exc).__name__}: {exc}")
         self.get_logger().info(f"device open: source {self.settings.source}, "
                                f"{'realtime' if self.realtime else 'accelerated'} time")
-        if hasattr(self.device, "info"):  # the session's metadata: backend, system attributes
-            self.status.send(Status.DEVICE, device=self.device.info())
+        self._start_record()
+        self._send_device_info()
         if hasattr(self.device, "timestamp"):
             self._start_watchdog()
         return TransitionCallbackReturn.SUCCESS
+
+    def _start_record(self) -> None:
+        """The neural record (agent.record, default on; raw samples with agent.record_raw), once the device is
+        open and before the first frame; a device that cannot record plays on without it, saying so."""
+        if not (self.settings.record and self.record_dir and hasattr(self.device, "start_record")):
+            return
+        mode = "realtime" if self.realtime else "lockstep"
+        anchor = {"mode": mode, "tick_s": self.cfg.tick_s, "seed": self.cfg.seed, "config": self.cfg.digest(),
+                  "condition": str(self.cfg.condition)}
+        if not self.realtime:  # LOCKSTEP: tick 0's read window starts at origin - readout_lag, exactly
+            anchor.update(tick=0, ts=self.device.window_start(0) - self.device.readout_lag)
+        self.record = self.device.start_record(self.record_dir, self.settings.record_raw, anchor,
+                                               attributes={"rig_session": self.cfg.digest(), "rig_mode": mode})
+        if self.record is None:
+            self.get_logger().warning("no neural record: the device could not start one (see the log above)")
+
+    def _send_device_info(self) -> None:
+        """The session's metadata: backend, system attributes, the neural record (sent again once it is closed)."""
+        if not hasattr(self.device, "info"):
+            return
+        self._device_info = dict(self.device.info())
+        if self.record is not None:
+            self._device_info["neural_record"] = self.record.info()
+        self.status.send(Status.DEVICE, device=self._device_info)
+
+    def _stop_record(self, reason: str) -> None:
+        """The neural record stopped and its file closed (bounded in time), then named in the metadata."""
+        record, self.record = self.record, None
+        if record is None:
+            return
+        try:
+            info = record.stop(reason, faulted=self.fault is not None)
+        except Exception as exc:  # never in the way of closing the device
+            self.get_logger().error(f"stopping the neural record failed: {type(exc).__name__}: {exc}")
+            return
+        if self._device_info is not None:
+            self._device_info["neural_record"] = info
+            self.status.send(Status.DEVICE, device=self._device_info)
+        self.get_logger().info(f"neural record {info.get('ended')}: {info['path']}")
 
     def _create_endpoints(self) -> None:
         """The topics come only with an open device: the game, which starts once a node takes /stim/frame and
@@ -131,10 +184,15 @@ class ClBridgeNode(LifecycleNode):
                                                           c.BRIDGE_SPIKES_TOPIC, qos)
         self.stim_pub = self.create_lifecycle_publisher(c.import_type(c.BRIDGE_STIM_TOPIC), c.BRIDGE_STIM_TOPIC, qos)
         self.frame_sub = self.create_subscription(c.import_type(c.FRAME_TOPIC), c.FRAME_TOPIC, self.on_frame, qos)
+        if self.realtime and hasattr(self.device, "read_windows"):  # every window read, frames or none
+            self.reader = WindowReader(self.device, self._publish_window)
+            self.read_timer = self.create_timer(WINDOW_US / 1e6, self._read_due)
 
     def _destroy_endpoints(self) -> None:
-        pubs, sub = (self.cmd_pub, self.spikes_pub, self.stim_pub), self.frame_sub
-        self.cmd_pub = self.spikes_pub = self.stim_pub = self.frame_sub = None
+        pubs, sub, timer = (self.cmd_pub, self.spikes_pub, self.stim_pub), self.frame_sub, self.read_timer
+        self.cmd_pub = self.spikes_pub = self.stim_pub = self.frame_sub = self.read_timer = None
+        if timer is not None:
+            self.destroy_timer(timer)
         self.linked = False  # new publishers wait for their readers again
         for pub in pubs:
             if pub is not None:
@@ -147,6 +205,8 @@ class ClBridgeNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         ready = super().on_activate(state)  # the lifecycle publishers on, before the first frame is taken
         self.horizon.start(self.clock())
+        if self.reader is not None:
+            self.reader.reset()  # the next frame lays the read grid: the frames of a pause are gone
         self.active = ready == TransitionCallbackReturn.SUCCESS
         return ready
 
@@ -185,6 +245,8 @@ class ClBridgeNode(LifecycleNode):
                 self.trigger_deactivate()
             except Exception as exc:  # stimulation is stopped all the same
                 self.get_logger().error(f"deactivate after the emergency stop failed: {exc}")
+        if self.record is not None:
+            self.record.event("emergency_stop", request=request)
         if self.stop_request is None:
             self.stop_request = request
             self.get_logger().error(f"emergency stop ({request}): stimulation stopped; the session ends")
@@ -207,9 +269,14 @@ class ClBridgeNode(LifecycleNode):
     def _release_device(self) -> None:
         """Close the device (stops it and releases control); it is forgotten even if closing raised."""
         self._watch_stop.set()  # the watchdog watches an open device only
+        self._stop_record(self.fault or self.stop_request or "the session's end")
         device, self.device = self.device, None
         if device is not None:
             self.device_refused = dict(getattr(device, "refused", {}))
+            self.read_account = getattr(device, "read_account", self.read_account)
+            self.landing = getattr(device, "landing", None)
+            if self.reader is not None:
+                self.realtime_summary = self._realtime_summary()
             device.close()
 
     def _release(self) -> list:
@@ -261,6 +328,8 @@ class ClBridgeNode(LifecycleNode):
             except Exception as exc:
                 self.get_logger().error(f"interrupt after the fault failed: {exc}")
         self.exit_code = EXIT_DEVICE_FAULT
+        if self.record is not None:
+            self.record.event("device_fault", fault=text)
         self.get_logger().error(f"{text}: stimulation interrupted; the session ends")
         self.status.send(Status.FAULT, fault=f"{text}: stimulation interrupted")
 
@@ -319,8 +388,10 @@ class ClBridgeNode(LifecycleNode):
             counted_warning(self, self.bad_input, "refused_frames", f"refused a stimulation frame: {reason}")
             return
         try:
-            if self.realtime:  # the device's clock runs on its own: the next window it can still stimulate in,
-                # and the latest complete one to decode (the response to the frames before: no answer waits 60 ms)
+            if self.realtime and self.reader is not None:  # cl_bridge.realtime: stimulated in the next window,
+                # no pulse before the last plan run, answered from the latest window of the tiling
+                step = self._realtime_step(frame, msg.header.stamp)
+            elif self.realtime:  # a device without read_windows (a test's): the latest window, read by the frame
                 step = self.bridge.on_frame(frame, self.device.next_window_start(),
                                             read_ts=self.device.latest_window_start())
             else:  # LOCKSTEP on the simulator's accelerated time: tick k's window is origin + k * 1500 frames
@@ -335,9 +406,72 @@ class ClBridgeNode(LifecycleNode):
         else:
             if frame.kind in ANSWERED:
                 self.horizon.answered(frame.tick, self.clock())
+            if self.record is not None:  # the rally's start, a hit, a miss into the neural record's events
+                self.record.on_frame(frame.kind.value, frame.tick, len(step.delivered), self._tick_ts)
         self._publish(step, frame.kind, msg.header.stamp)
 
+    def _realtime_step(self, frame, stamp) -> BridgeStep:
+        arrival = self.device.timestamp()
+        self.session_stamp.set_anchor(stamp.sec * 1_000_000_000 + stamp.nanosec, arrival)
+        self.reader.arrived(arrival)
+        window_start, floor = self.device.ordered_window_start()
+        step = self.bridge.on_frame(frame, window_start, read=self.reader.answer_counts, floor_ts=floor)
+        first = window_start + min(p.at_us for p in step.delivered) // FRAME_US if step.delivered else None
+        self.reader.stimulated(arrival, window_start, first)
+        return step
+
+    def _read_due(self) -> None:
+        """The timer: windows no frame asked for (the wait after a miss) are read and published too."""
+        if not self.active or self.fault is not None or self.reader is None or self.device is None:
+            return
+        try:
+            self.reader.catch_up()
+        except Exception as exc:
+            self.device_fault(describe(exc, "reading"))
+
+    def _publish_window(self, counts, window_end: int) -> None:
+        """One read window's counts, once, stamped with the session's time at its end."""
+        if self.spikes_pub is None or self.session_stamp.anchor is None:
+            return
+        if self.session_stamp.before_anchor(window_end):
+            return  # the first window ends before the session's first frame: read (counted), not the session's
+        self._link()
+        from builtin_interfaces.msg import Time
+
+        ns = self.session_stamp.stamp_ns(window_end)
+        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        self.spikes_pub.publish(self.trust.sign(c.BRIDGE_SPIKES_TOPIC, c.spikes_to_msg(counts, stamp)))
+
+    def _realtime_summary(self) -> dict:
+        refused = dict(self.device_refused)
+        summary = self.reader.figures.summary(self.read_account, refused, dict(self.skipped_pulses), ORDER_REASON,
+                                              SKIP_LOST, self.reader.tiler.skipped_frames)
+        if self.landing is not None:  # the SDK's own record of the pulses it gave, against their plans
+            summary.update(self.landing.summary())
+        self.get_logger().info(f"realtime timing: {summary}")
+        return summary
+
+    def _link(self) -> None:
+        if not self.linked:  # once: the game and the recorder take the commands, the recorder the neural topics
+            wait_until_matched(self, ((self.cmd_pub, 2), (self.spikes_pub, 1), (self.stim_pub, 1)))
+            self.linked = True
+
+    def _tick_ts(self, tick: int) -> int:
+        """The device timestamp tick `tick` starts at: LOCKSTEP its read window's first frame, REALTIME now."""
+        if self.realtime:
+            return self.device.timestamp()
+        return self.device.window_start(tick) - self.device.readout_lag
+
     def _answer_unplanned(self, frame):
+        if self.realtime and self.reader is not None:
+            try:
+                if FrameKind(frame.kind) not in ANSWERED:
+                    return BridgeStep(None, [], {}, None)
+                return BridgeStep(decode_motor(check_spike_counts(self.reader.answer_counts()), self.layout),
+                                  [], {}, None)
+            except Exception as exc:
+                counted_warning(self, self.bad_input, "unread_windows", f"window not readable, answered stay: {exc}")
+                return BridgeStep(0.0, [], {}, None)
         read_ts = self.device.latest_window_start() if self.realtime else self.device.window_start(frame.tick)
         try:
             return self.bridge.answer_unplanned(frame, read_ts)
@@ -351,18 +485,19 @@ class ClBridgeNode(LifecycleNode):
             self.get_logger().warning(f"refused {n} pulse(s) before the SDK: {reason}", throttle_duration_sec=5)
         for reason, n in step.skipped.items():  # not planned by design (e.g. sensory pulses inside a hit burst)
             self.skipped_pulses[reason] = self.skipped_pulses.get(reason, 0) + n
-        if not self.linked:  # once: the game and the recorder take the commands, the recorder the neural topics
-            wait_until_matched(((self.cmd_pub, 2), (self.spikes_pub, 1), (self.stim_pub, 1)))
-            self.linked = True
+        self._link()
         sign = self.trust.sign
+        if step.motor is not None:  # first: the game waits for it (LOCKSTEP) and plays its next tick while the
+            # two neural topics, which nobody in the loop waits for, are signed and published
+            if self.reader is not None and self.device is not None:  # REALTIME: window end -> command
+                self.reader.command_sent(self.device.timestamp())
+            self.cmd_pub.publish(sign(c.CMD_TOPIC, c.motor_to_msg(step.motor, stamp)))
+            self.work_done += 1  # commands sent: the heartbeat's count (rig.liveness)
         if step.delivered:
             self.stim_pub.publish(sign(c.BRIDGE_STIM_TOPIC, c.stim_to_msg(
                 [c.DeliveredPulse(p.channel, p.at_us, p.phase_us, p.current_uA) for p in step.delivered], kind, stamp)))
         if step.spike_counts is not None:
             self.spikes_pub.publish(sign(c.BRIDGE_SPIKES_TOPIC, c.spikes_to_msg(step.spike_counts, stamp)))
-        if step.motor is not None:
-            self.cmd_pub.publish(sign(c.CMD_TOPIC, c.motor_to_msg(step.motor, stamp)))
-            self.work_done += 1  # commands sent: the heartbeat's count (rig.liveness)
 
     def close(self) -> None:
         """At the end of the session: stimulation stopped first, the last answers acknowledged, then the device
@@ -381,6 +516,8 @@ class ClBridgeNode(LifecycleNode):
         bad = dict(self.bad_input, **{f"refused_pulses:{r}": n for r, n in self.refused_pulses.items()})
         # the device's own refusals by reason (the SDK's per-plan rejections, plans out of order, late ones)
         bad.update({f"refused_pulses:device: {r}": n for r, n in self.device_refused.items()})
+        if self.realtime_summary is not None:  # metrics.json devices.agent.realtime (docs/cl_bridge.md)
+            self.status.send(Status.DEVICE, device=dict(self._device_info or {}, realtime=self.realtime_summary))
         self.status.send(Status.DONE, bad_input=bad)
         self.get_logger().info(f"cl_bridge done; bad input {self.bad_input}; refused pulses {self.refused_pulses}; "
                                f"pulses not planned by design {self.skipped_pulses}")

@@ -95,8 +95,11 @@ class PulseScheduler:
     between two pulses on a channel, which feedback waits for and sensory pulses yield to."""
 
     def __init__(self, layout: ElectrodeLayout, settings: BridgeSettings, window_us: int = WINDOW_US,
-                 min_interval_us: float = MIN_INTERVAL_US) -> None:
+                 min_interval_us: float = MIN_INTERVAL_US, by_time: bool = False) -> None:
         self.layout, self.settings, self.window_us = layout, settings, window_us
+        # REALTIME: held burst pulses are released by device time, whichever tick's window holds them (the
+        # device picks the windows); LOCKSTEP: by tick, as the golden sessions were played
+        self.by_time = bool(by_time)
         self.min_interval_us = min_interval_us  # the gate's: ClLimits.min_interval_us (5 ms at 200 Hz)
         self.skipped: Counter = Counter()  # reason -> pulses not planned, since creation
         self._phase: Dict[str, Fraction] = {}  # electrode -> rate-code phase in [0, 1) at the end of its last tick
@@ -108,13 +111,18 @@ class PulseScheduler:
         self._held_tick = 0  # the tick of the frame whose burst they are
         self._tick: Optional[int] = None
         self._answered: Optional[int] = None  # the last tick with a sensory or none frame
+        self._earliest = 0  # the plan's earliest onset: its window's start, or the REALTIME order floor
 
-    def plan(self, frame: Frame, window_start_us: Optional[int] = None) -> List[Pulse]:
+    def plan(self, frame: Frame, window_start_us: Optional[int] = None,
+             floor_us: Optional[int] = None) -> List[Pulse]:
         """The pulses of `frame` for the window starting at `window_start_us` (absolute us on the device's
-        clock; by default tick x window_us, as in LOCKSTEP), with at_us from that start."""
+        clock; by default tick x window_us, as in LOCKSTEP), with at_us from that start. floor_us (REALTIME, on
+        the 40 us grid): no pulse before it, so that every plan comes after the last one already given (the SDK's
+        timestamp order): a train that starts, feedback and held burst pulses begin there at the earliest."""
         kind = FrameKind(frame.kind)
         tick = self._check_order(frame.tick, kind)
         start = tick * self.window_us if window_start_us is None else int(window_start_us)
+        self._earliest = start if floor_us is None else max(start, int(floor_us))
         pulses = self._release_held(tick, start)
         if kind == FrameKind.SENSORY:
             pulses += self._rate_code(frame, tick, start)
@@ -171,6 +179,11 @@ class PulseScheduler:
             carried = self._phase_tick.get(name) == tick - 1
             phase = self._phase.get(name, Fraction(0)) if carried else Fraction(0)
             t_from = max(self._until.get(name, start), start) if carried else start  # where this stretch starts
+            t_from = max(t_from, self._earliest)  # REALTIME: never before a pulse already given
+            if self.by_time and not carried:  # REALTIME windows may overlap (frames bunched): a train that
+                # starts keeps the 200 Hz rule after its channels' last pulses rather than be refused by the gate
+                t_from = max([t_from] + [_ceil_to_sample(self._last_pulse[ch] + self.min_interval_us)
+                                         for ch in self.layout.channels_of(name) if ch in self._last_pulse])
             self._phase_tick[name] = tick
             if t_from >= end:  # this window is already covered
                 continue
@@ -203,7 +216,7 @@ class PulseScheduler:
         channels = [ch for _, name, _ in active for ch in self.layout.channels_of(name)]
         # all together, as early as the 200 Hz rule allows on every channel involved
         gap = self.min_interval_us
-        t0 = max([start] + [self._last_pulse[ch] + gap for ch in channels if ch in self._last_pulse])
+        t0 = max([self._earliest] + [self._last_pulse[ch] + gap for ch in channels if ch in self._last_pulse])
         t0 = _ceil_to_sample(t0)
         pulses = []
         for i, name, rate in active:
@@ -233,13 +246,14 @@ class PulseScheduler:
         return dropped
 
     def _release_held(self, tick: int, start: int) -> List[Pulse]:
-        """Held burst pulses that fall in the window starting at `start`. They belong to the tick after the
-        burst's: if that tick never came they are lost (counted). In REALTIME a window may start after the next
-        held pulse was due: the rest of the burst then comes that much later, its spacing kept."""
-        if self._held and tick > self._held_tick + 1:
+        """Held burst pulses that fall in the window starting at `start`. By tick (LOCKSTEP) they belong to the
+        tick after the burst's: if that tick never came they are lost (counted). By time (REALTIME) they wait for
+        whichever window holds them. In REALTIME a window may start after the next held pulse was due: the rest
+        of the burst then comes that much later, its spacing kept."""
+        if self._held and tick > self._held_tick + 1 and not self.by_time:
             self.skipped[SKIP_LOST] += len(self._held)
             self._held = []
-        late = start - min(t for t, _ in self._held) if self._held else 0
+        late = self._earliest - min(t for t, _ in self._held) if self._held else 0
         if late > 0:
             self._delay_held(late)
         end = start + self.window_us

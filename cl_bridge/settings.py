@@ -37,6 +37,8 @@ class BridgeSettings:
     culture_model: str = "projection"  # the culture source's model: 'projection' or 'network' (docs/culture.md)
     lead_us: int = MIN_LEAD_US  # the SDK's lead time of each pulse
     visualisation: bool = False  # the SDK's visualisation server (off unless asked)
+    record: bool = True  # the device's own recording of the session beside the MCAP (cl_bridge.neural_record)
+    record_raw: bool = False  # ... with the raw samples too (64 x 25 kHz int16: ~3.8 GB per 20 minutes)
     # the aggregate limits (cl_bridge.hardware): each may be lowered, never raised
     max_channels_per_electrode: int = MAX_CHANNELS_PER_ELECTRODE  # channels one rig electrode drives together
     max_total_current_ua: float = MAX_TOTAL_CURRENT_UA  # sum of |I| over all channels at any instant

@@ -9,8 +9,9 @@ authors' timing; corrected side: the rig's). The culture claim is compared with 
 sides (per-minute mean, as the cultures' figure), on each side's clock.
 
 Power: every row is SEEDS (20) sessions per group, and p values are Holm-corrected within each claim over all
-its variants (and its groups); every r has a bootstrap 95 % interval. A switch CARRIES a claim when flipping it
-alone changes the claim's verdict on that side. Rows kept to fit 30 minutes on an idle 2-core machine (per-session
+its variants (and its groups); every r has a bootstrap 95 % interval. A switch is named for a claim when flipping it
+alone changes the claim's verdict on that side: it CARRIES a claim that holds there and HOLDS BACK one that does
+not (the table's words say which, switch_phrases). Rows kept to fit 30 minutes on an idle 2-core machine (per-session
 CPU seconds measured in docs/fidelity.md): CFL-4 and AIF-1 with every flip, CFL-1 with `belief` only (the
 switch its claim turns on), the DP-T groups authors' and corrected only: their horizon null holds by construction
 (experiment/claims.py, BALL_BLIND) and the authors' DP model is not reproduced by any switch (docs/fidelity.md).
@@ -131,6 +132,31 @@ def carriers(rows: List[dict]) -> Tuple[List[str], List[str]]:
     return need, alone
 
 
+# the fourth column: a switch named there turns a verdict, which for a claim that holds means it carries it and
+# for one that does not means it holds it back (each phrase says which)
+SWITCH_COLUMN = "the switch(es) that carry it, or hold it back"
+
+
+def _names(switches: List[str]) -> str:
+    return ", ".join(f"`{n}`" for n in switches)
+
+
+def switch_phrases(claim, authors_holds: bool, corrected_holds: bool, need: List[str], alone: List[str]) -> List[str]:
+    """The fourth column's phrases, worded by each side's verdict: on the authors' side the switches whose removal
+    alone turns it (carry it if it holds, hold it back if not), on the corrected rig those that alone turn it."""
+    phrases = []
+    if need:
+        turned = paper_claims.verdict_word(claim, not authors_holds)
+        phrases.append((f"carried on the authors' side by {_names(need)} (without any one of them: {turned})"
+                        if authors_holds else
+                        f"held back on the authors' side by {_names(need)} (without any one of them: {turned})"))
+    if alone:
+        turned = paper_claims.verdict_word(claim, not corrected_holds)
+        phrases.append((f"broken on the corrected rig by {_names(alone)} alone (then: {turned})" if corrected_holds
+                        else f"carried on the corrected rig by {_names(alone)} alone (then: {turned})"))
+    return phrases
+
+
 def _cell(claim, r: dict) -> str:
     word = paper_claims.verdict_word(claim, r["holds"])
     parts = [f"{t.subject}: {t.values.split(';')[0]}, p(Holm) = {paper_claims._p(t.p_holm)}, r = "
@@ -147,16 +173,12 @@ def summary_markdown(sweep: dict, results) -> List[str]:
              "side: the rig's (simulated minutes, rally start, per-rally mean); the culture claim per-minute means "
              "on both sides. Holm within each claim (all its variants and groups); r with a bootstrap 95 % CI; "
              "a null by TOST within +-0.2 hits per rally (experiment/claims.py, experiment/ablation.py).", "",
-             "| claim (the paper's words) | authors' profile | corrected | the switch(es) that carry it |",
+             f"| claim (the paper's words) | authors' profile | corrected | {SWITCH_COLUMN} |",
              "|---|---|---|---|"]
     for claim, rows in results:
         by = {r["variant"]: r for r in rows}
         need, alone = carriers(rows)
-        carry = []
-        if need:
-            carry.append("needed by the authors' verdict: " + ", ".join(f"`{n}`" for n in need))
-        if alone:
-            carry.append("alone on the corrected rig: " + ", ".join(f"`{n}`" for n in alone))
+        carry = switch_phrases(claim, by["authors"]["holds"], by["corrected"]["holds"], need, alone)
         if claim.construction:
             carry.append("holds by construction: " + claim.construction)
         quote = claim.quote.replace("|", "/")

@@ -11,12 +11,16 @@
               so a rerun tries it again, and the other sessions go on.
     progress  an optional factory progress(total) -> object with update(done, extra='') and close(), e.g.
               functools.partial(rig.progress.ProgressBar, label='sweep', unit='sessions').
+    Ctrl-C    raises SweepInterrupted (a KeyboardInterrupt) once the queue is dropped and the workers are
+              gone: the sessions that finished are in the cache, whole (only this process writes it, atomically),
+              the others were never started or were stopped with their worker and leave nothing behind.
 """
 from __future__ import annotations
 
 import json
 import os
 import pickle
+import signal
 import time
 import traceback
 from dataclasses import dataclass
@@ -47,6 +51,15 @@ class Progress(Protocol):
     def update(self, done: float, extra: str = "") -> None: ...
 
     def close(self) -> None: ...
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a sweep: `kept` sessions finished this run and are cached, `not_run` of its queue were
+    dropped (they run on the next invocation); `cached` were in the cache before it started."""
+
+    def __init__(self, kept: int, not_run: int, cached: int):
+        super().__init__(f"{kept} sessions finished and cached, {not_run} not run")
+        self.kept, self.not_run, self.cached = kept, not_run, cached
 
 
 @dataclass
@@ -171,6 +184,9 @@ def run_sweep(spec: SweepSpec, out_dir: Path, runner: Runner, jobs: Optional[int
             _run_serial(runner, todo, finish)
         else:
             _run_pool(runner, todo, jobs, finish)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(kept=done - len(failures), not_run=len(todo) - done,
+                               cached=len(tasks) - len(todo)) from None
     finally:
         if bar is not None:
             bar.close()
@@ -188,18 +204,41 @@ def _run_serial(runner: Runner, todo: List[Task], finish) -> None:
         finish(t, run_one(runner, t.cfg))
 
 
+def _ignore_sigint() -> None:
+    """A worker's initializer: a terminal's Ctrl-C reaches the whole process group, but only the sweep's own
+    process acts on it (it stops the workers); a worker that took it would hand back its session as a failure
+    and go on to the next one in its queue."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(pool) -> None:
+    """Drop the pool's queue and end its workers now, mid-session: shutdown(cancel_futures=True) alone cancels
+    only what no worker has taken yet, and interpreter exit would still wait for every session already handed
+    to a worker (concurrent.futures' call queue holds jobs + 1), a minute or more on a busy machine. A stopped
+    session loses nothing: its result was to be written here, by finish(), and never was."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14: cancels the queue, ends the workers
+    if terminate is not None:
+        terminate()
+    else:  # the same, by hand; the executor's table of its workers (pid -> Process), which shutdown() forgets
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in workers:
+            proc.terminate()
+    pool.shutdown(wait=True)  # now prompt: joins the manager thread and reaps the terminated workers
+
+
 def _run_pool(runner: Runner, todo: List[Task], jobs: int, finish) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)))
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), initializer=_ignore_sigint)
     try:
         futures = {pool.submit(run_one, runner, t.cfg): t for t in todo}
         for fut in as_completed(futures):
             finish(futures[fut], _result_or_error(fut))
     except BaseException:
-        # Ctrl-C or a failing callback: drop the queue instead of running it to the end (what the context
-        # manager's shutdown(wait=True) would do); finished sessions are already in the cache
-        pool.shutdown(wait=False, cancel_futures=True)
+        # Ctrl-C or a failing callback: end the workers instead of letting them play the queue to its end
+        # (what the context manager's shutdown(wait=True) would do); finished sessions are already cached
+        _stop_workers(pool)
         raise
     pool.shutdown()
 
@@ -216,12 +255,16 @@ def _run_dask(runner: Runner, todo: List[Task], scheduler: str, finish) -> None:
         client = Client(scheduler, timeout="20s")
     except OSError as exc:
         raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    futures = {}
     try:
         # pure=False: a session is cheap to name but must run even if an identical key was seen before
         futures = {client.submit(run_one, runner, t.cfg, key=f"session-{t.key}-{t.group.name}-{t.seed}",
                                  pure=False): t for t in todo}
         for fut in as_completed(list(futures)):
             finish(futures[fut], _result_or_error(fut))
+    except BaseException:
+        client.cancel(list(futures))  # Ctrl-C: the cluster drops this sweep's queued and running sessions
+        raise
     finally:
         client.close()
 

@@ -33,7 +33,7 @@ def graph(agent, out_dir, mode, lockstep_timeout_s):
                                             **LAUNCH_ONLY["recorder"]}),
              ("stim_encoder_node", "stim_encoder", {})]
     if agent == "cl":
-        nodes.append(("cl_bridge_node", "cl_bridge", {"mode": mode}))
+        nodes.append(("cl_bridge_node", "cl_bridge", {"mode": mode, "record_dir": out_dir}))
     elif agent != "external":
         nodes.append(("agent_node", "agent", {}))
     nodes.append(("pong_game_node", "pong_game", {"mode": mode, "lockstep_timeout_s": float(lockstep_timeout_s),

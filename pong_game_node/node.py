@@ -6,6 +6,7 @@ or REALTIME); this node only wires it to the topics, a timer and the orchestrato
 """
 from __future__ import annotations
 
+import rig_interfaces.startup  # noqa: F401  first: run as a process, a stop during the imports below exits quietly
 import time
 
 from rclpy.node import Node
@@ -16,8 +17,9 @@ from rig_interfaces import contract as c
 from rig_interfaces.config import build_game
 from rig_interfaces.episode_table import write_episodes_csv
 from rig_interfaces.qos import reader_qos, rig_qos
-from rig_interfaces.runtime import (authentic, counted_warning, declare_session_config, drain, every_role_filled,
-                                    session_trust, spin_node, status_pipe)
+from rig_interfaces.matching import START_REPORT_S, start_blockers
+from rig_interfaces.runtime import (authentic, counted_warning, declare_session_config, drain, session_trust,
+                                    spin_node, status_pipe)
 from rig_interfaces.services import NODE_OPTIONS, ParameterGuard
 from rig_interfaces.status import Status
 from rig_interfaces.trust import EXIT_UNSIGNED_BRIDGE, UNSIGNED_BRIDGE_REASON, bridge_does_not_sign, refusals
@@ -43,7 +45,7 @@ class PongGameNode(Node):
         self.cmd_sub = self.create_subscription(c.import_type(c.CMD_TOPIC), c.CMD_TOPIC, self.on_cmd, reader_qos())
         self.status = status_pipe(self, self.cfg)
         self.trust, self.exit_code = session_trust(self), 0
-        self._ready_since = None
+        self._ready_since = self._blocked_since = None
         self._episodes_reported = 0
         self.startup_timer = self.create_timer(0.05, self.wait_for_graph)
         self.tick_timer = None
@@ -55,7 +57,12 @@ class PongGameNode(Node):
 
     def wait_for_graph(self) -> None:
         """Start only when every role is filled (so no tick is lost to discovery), and stays so for a moment."""
-        if self.params["expect_subscribers"] and not every_role_filled(self, self.state_pub, self.cmd_sub):
+        blockers = (start_blockers(self, self.state_pub, self.cmd_sub, self.cfg.agent_node_name)
+                    if self.params["expect_subscribers"] else [])
+        if blockers:  # said after 5 s, then every 5 s: a session that does not start shows why in this log
+            self._blocked_since = self._blocked_since or time.monotonic()
+            if time.monotonic() - self._blocked_since >= START_REPORT_S:
+                self.get_logger().info(f"waiting to start: {'; '.join(blockers)}", throttle_duration_sec=START_REPORT_S)
             self._ready_since = None
             return
         now = time.monotonic()

@@ -64,6 +64,10 @@ class LiveViewNode(Node):
         rate = self.declare_parameter("max_rate_hz", MAX_RATE_HZ).value
         status_fd = self.declare_parameter("status_fd", -1).value
         self.throttle = TopicThrottle(rate)
+        # one clock for the throttle and the log times it sends: the wall time at start, advanced by the monotonic
+        # clock, so the spacing a viewer sees is the throttle's own (a separate time.time_ns() read after the
+        # throttle's decision let a preemption in between shrink a gap below the period, under load)
+        self._wall0_ns, self._mono0_ns = time.time_ns(), time.monotonic_ns()
         self.finished = Future()  # never set: the orchestrator stops the view with SIGINT
         self.server = foxglove.start_server(name=SERVER_NAME, host=HOST, port=port, capabilities=[])
         self.channels = {topic: foxglove.Channel(topic, message_encoding="cdr", schema=channel_schema(topic))
@@ -88,20 +92,23 @@ class LiveViewNode(Node):
 
     def _callback_for(self, topic: str):
         def on_message(data: bytes) -> None:
-            item = self.throttle.offer(topic, data, time.monotonic())
+            now_ns = time.monotonic_ns()
+            item = self.throttle.offer(topic, data, now_ns / 1e9)
             if item is not None:
-                self.forward(topic, item)
+                self.forward(topic, item, now_ns)
         return on_message
 
-    def forward(self, topic: str, data: bytes) -> None:
-        self.channels[topic].log(bytes(data), log_time=time.time_ns())
+    def forward(self, topic: str, data: bytes, mono_ns: int) -> None:
+        """Send data, stamped with the wall time of the throttle's decision (mono_ns, monotonic)."""
+        self.channels[topic].log(bytes(data), log_time=self._wall0_ns + (mono_ns - self._mono0_ns))
         self.forwarded[topic] += 1
 
     def send_due(self) -> None:
         if self._may_join and not self.joined:
             self.join()
-        for topic, data in self.throttle.due(time.monotonic()):
-            self.forward(topic, data)
+        now_ns = time.monotonic_ns()
+        for topic, data in self.throttle.due(now_ns / 1e9):
+            self.forward(topic, data, now_ns)
 
     def close(self) -> None:
         self.server.stop()

@@ -1,13 +1,13 @@
 """recorder: every rig topic, raw CDR, into one MCAP file per session.
 
-Flushes a chunk at least once per simulated minute (/clock) and on shutdown: a SIGKILLed recorder's file reads
-back up to its last chunk. It keeps every message's bytes, decodable or not (garbage on /clock is counted). With
-the session key it checks each tag: authentic messages go to their topic's channel, the rest, counted, to
-/rig/unauthentic<topic> (recorder.mcap_io). Nothing on a topic stops it: the orchestrator does (SIGINT) once the
-game is over and `recorded` has caught up; `rig record --until-end` (`stop_on_end`) once all is quiet after an
-`end`. Started by the orchestrator it also stores the session's configuration in the file (`record_config`)."""
+Flushes a chunk at least once per simulated minute (/clock) and on shutdown, so a SIGKILLed recorder's file reads
+back up to its last chunk. It keeps every message's bytes; with the session key it checks each tag: authentic
+messages go to their topic's channel, the rest, counted, to /rig/unauthentic<topic> (recorder.mcap_io). Nothing on
+a topic stops it: the orchestrator does (SIGINT) once the game is over and `recorded` has caught up; `rig record
+--until-end` (`stop_on_end`) once all is quiet after an `end`. It stores the session's config (`record_config`)."""
 from __future__ import annotations
 
+import rig_interfaces.startup  # noqa: F401  first: run as a process, a stop during the imports below exits quietly
 import json
 import time
 

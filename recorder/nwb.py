@@ -12,10 +12,11 @@
                        paddle commands (BehavioralTimeSeries)
     processing/misc    the agent's diagnostics, one series per key
     processing/ecephys a CL session's spike counts per channel and frame window
+    units              a CL session's spike times per MEA channel, from its neural record where it exists
 
 Time is the rig's simulated time (tick k at k x tick_s), from session_start_time = the wall clock of the log's
-first message. The log holds spike *counts* per 60 ms window, not spike times, so there is no Units table: the
-counts go to a TimeSeries, one column per channel.
+first message. The log holds spike *counts* per 60 ms window, not spike times: the counts go to a TimeSeries,
+one column per channel; the spike times come from the CL session's neural record, where it exists (Units).
 
 There is no Subject: an in-silico session has no animal (nwbinspector's subject checks do not apply).
 """
@@ -84,8 +85,9 @@ def session_description(cfg: Dict[str, object], episodes) -> str:
             f"condition={cfg.get('condition', '?')}, {len(episodes)} rallies")
 
 
-def build_nwb(timeline: Timeline, episodes, facts: SessionFacts, layout=None):
-    """The NWBFile of one session; `layout` (cl_bridge.layout.ElectrodeLayout) for a CL session, else None."""
+def build_nwb(timeline: Timeline, episodes, facts: SessionFacts, layout=None, record=None):
+    """The NWBFile of one session; `layout` (cl_bridge.layout.ElectrodeLayout) for a CL session, else None;
+    `record` (recorder.neural_record.NeuralRecord) its neural record where it exists: the Units."""
     from pynwb import NWBFile
 
     cfg = facts.config
@@ -121,7 +123,30 @@ def build_nwb(timeline: Timeline, episodes, facts: SessionFacts, layout=None):
     add_agent_diagnostics(nwb, timeline)
     if timeline.spike_window_s.size:
         add_spike_counts(nwb, timeline, layout)
+    if layout is not None and record is not None:
+        add_units(nwb, record, rows)
     return nwb
+
+
+def add_units(nwb, record, rows: Dict[int, int]) -> int:
+    """The neural record's spike times as Units: one unit per MEA channel that spiked (multi-unit threshold
+    crossings as the device detected them, not sorted neurons), on the session's time axis, observed over the
+    part of the record at or after time 0. -> spikes left out for falling before the session's time 0."""
+    times, channels = record.spikes
+    start, end = max(0.0, record.span_s[0]), record.span_s[1]
+    keep = times >= 0.0
+    from pynwb.misc import Units
+
+    nwb.units = Units(name="units", resolution=1.0 / record.frames_per_second, description=(
+        f"spike times from the CL device's own recording (the neural record, {record.path.rsplit('/', 1)[-1]}): "
+        "one unit per MEA channel that spiked, multi-unit threshold crossings as the device detected them, not "
+        "sorted neurons"))
+    nwb.add_unit_column("channel", "the CL channel (column x 8 + row) whose threshold crossings the unit holds")
+    for ch in np.unique(channels[keep]):
+        mine = np.sort(times[keep & (channels == ch)])
+        nwb.add_unit(spike_times=mine, electrodes=[rows[int(ch)]], channel=int(ch),
+                     obs_intervals=[[start, max(end, float(mine[-1]))]])
+    return int((~keep).sum())
 
 
 # ------------------------------------------------------------------------------------------------ electrodes

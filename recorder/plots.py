@@ -22,12 +22,15 @@ class FigurePaths(NamedTuple):
     rally_length: Path
     agent_diagnostics: Path
     neural: Path
+    culture_activity: Path  # a culture session's raster, bursts and rallies (recorder/culture_activity.py)
+    culture_mapping: Path  # its input -> motor mapping at minute 0, at the end, and the change
 
 
 def figure_paths(log: Path) -> FigurePaths:
-    """Where the figures of a log go, beside it: rally_length.png, agent_diagnostics.png and neural.png for a
-    session folder's session.mcap (what `rig run` and `rig analyze` both write), <stem>_rally_length.png ...
-    for any other log, so two logs of one folder never overwrite each other's figures."""
+    """Where the figures of a log go, beside it: rally_length.png, agent_diagnostics.png, neural.png,
+    culture_activity.png and culture_mapping.png for a session folder's session.mcap (what `rig run` and
+    `rig analyze` both write), <stem>_rally_length.png ... for any other log, so two logs of one folder never
+    overwrite each other's figures."""
     log = Path(log)
     prefix = "" if log.stem == SESSION_LOG_STEM else f"{log.stem}_"
     return FigurePaths(*(log.with_name(f"{prefix}{name}.png") for name in FigurePaths._fields))

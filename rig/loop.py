@@ -34,11 +34,13 @@ class SessionResult:
 
 
 def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] = None,
-                agent: Optional[Agent] = None, on_frame: Optional[Callable[[Frame], None]] = None) -> SessionResult:
+                agent: Optional[Agent] = None, on_frame: Optional[Callable[[Frame], None]] = None,
+                record_culture: bool = False) -> SessionResult:
     """Play one session. `agent` replaces the configured one (e.g. a wrapper that instruments it); it is reset
-    with the session's agent stream. `on_frame` sees every frame delivered, in order."""
+    with the session's agent stream. `on_frame` sees every frame delivered, in order. `record_culture`: a culture
+    session's player keeps the culture's spikes and mapping (`result.player.record`); it changes no outcome."""
     game, encoder = build_game(cfg), build_encoder(cfg)
-    player = _player(cfg, agent)
+    player = _player(cfg, agent, record_culture)
     length = cfg.length
     per_episode: List[Dict[str, float]] = []
     last_diag: Dict[str, float] = {}
@@ -71,10 +73,10 @@ def run_session(cfg: SessionConfig, on_episode: Optional[Callable[[int], None]] 
     return result
 
 
-def _player(cfg: SessionConfig, agent: Optional[Agent]):
+def _player(cfg: SessionConfig, agent: Optional[Agent], record_culture: bool = False):
     """The rig's agent behind the AgentPlayer, or (agent cl on the culture source) the bridge on the culture."""
     if cfg.agent == CL_AGENT and agent is None:
         from rig.culture_player import CulturePlayer
 
-        return CulturePlayer(cfg)
+        return CulturePlayer(cfg, record=record_culture)
     return AgentPlayer(build_agent(cfg, agent), cfg.envelope)

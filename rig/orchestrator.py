@@ -32,6 +32,7 @@ from rig_interfaces.config import CL_AGENT, EXTERNAL_AGENT, SessionConfig, to_pa
 from rig_interfaces.dds import (PROFILE, lease_domain, loopback_env, participants_on_domain, remove_dead_segments,
                                 shared_memory_segments)
 from rig_interfaces.status import PARENT_ENV, Status, StatusError, parse_status
+from rig_interfaces.executor_choice import executor_name
 from rig_interfaces.trust import KEYS_ENV, SessionKey
 from rig.liveness import STALL_TIMEOUT_S, ProgressWatch, process_stopped
 from rig.progress import ProgressBar
@@ -47,7 +48,7 @@ LIVE_VIEW_MODULE, LIVE_VIEW_NAME = "recorder.live_view", "live_view"
 LIVE_VIEW_SCHEDULING = f"nice:{sched.RECORDER_NICE}"
 LIVE_VIEW_JOIN = signal.SIGUSR1  # recorder.live_view.JOIN_SIGNAL (the orchestrator imports no rclpy node)
 # an outside agent reports no heartbeat: it has held its first answer at most this long after the game started
-EXTERNAL_LINK_WAIT_S = 6.0  # rig_interfaces.runtime.MATCH_WAIT_S (5 s) and a margin
+EXTERNAL_LINK_WAIT_S = 6.0  # rig_interfaces.matching.MATCH_WAIT_S (5 s) and a margin
 
 
 @dataclass
@@ -98,7 +99,8 @@ def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeo
     extra = {
         c.NodeRole.RECORDER: {"path": str(out_dir / "session.mcap"), "record_config": True},
         c.NodeRole.ENCODER: {},
-        c.NodeRole.AGENT: {"mode": mode} if cfg.agent == CL_AGENT else {},
+        # the CL bridge: its timing, and the session folder for the device's own recording (cl_bridge.neural_record)
+        c.NodeRole.AGENT: {"mode": mode, "record_dir": str(out_dir)} if cfg.agent == CL_AGENT else {},
         c.NodeRole.GAME: {"mode": mode, "lockstep_timeout_s": float(lockstep_timeout_s),
                           "episodes_csv": str(out_dir / "game_episodes.csv")},
     }
@@ -108,6 +110,18 @@ def node_parameters(cfg: SessionConfig, out_dir: Path, mode: str, lockstep_timeo
 def roles_to_start(cfg: SessionConfig):
     """Every role, in start order; with an external agent, all but the agent (the outside node plays)."""
     return tuple(r for r in NODES if not (r == c.NodeRole.AGENT and cfg.agent == EXTERNAL_AGENT))
+
+
+def last_start_wait(game_log: Path) -> str:
+    """What the game last said it waits for before it starts (pong_game_node: "waiting to start: ..."), or ""."""
+    try:
+        with open(game_log, "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - 8192))
+            tail = f.read().decode(errors="replace")
+    except OSError:
+        return ""
+    said = [line.split("waiting to start: ", 1)[1] for line in tail.splitlines() if "waiting to start: " in line]
+    return f"the game waits for: {said[-1].strip()}" if said else ""
 
 
 def external_agent_instructions(cfg: SessionConfig, env: Dict[str, str]) -> str:
@@ -238,6 +252,7 @@ def run_graph(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep", domain_
     unauthenticated_bridge: with --agent external, accept the bridge's unsigned messages (the session is then
     never COMPLETE; rig_interfaces.trust).
     live_view_port: serve every topic on ws://127.0.0.1:<port> for Foxglove while the game plays (the live view)."""
+    executor_name()  # a RIG_EXECUTOR no node could spin with: one line, before any process starts
     if stall_timeout_s is None:
         stall_timeout_s = max(STALL_TIMEOUT_S, 2 * lockstep_timeout_s)
     if not stall_timeout_s > lockstep_timeout_s:
@@ -444,8 +459,9 @@ class GraphSession:
                              f"(see {self.children[n].log_path})" for n in dead)
         if not game.has(Status.STARTED) and time.monotonic() - self.started_at > self.startup_timeout_s:
             crowd = participants_on_domain(self.domain_id)
-            return (f"the graph did not connect within {self.startup_timeout_s:g} s (see {self.out_dir / 'logs'}; "
-                    f"{crowd} DDS participants on domain {self.domain_id})")
+            why = last_start_wait(game.log_path)
+            return (f"the graph did not connect within {self.startup_timeout_s:g} s ({why + '; ' if why else ''}"
+                    f"see {self.out_dir / 'logs'}; {crowd} DDS participants on domain {self.domain_id})")
         if not over:
             stall = self.liveness.stalled(time.monotonic(),
                                           lambda n: process_stopped(self.children[n].proc.pid))

@@ -24,6 +24,7 @@ from rig.orchestrator import run_graph
 from rig_interfaces.config import SessionConfig
 from rig_interfaces.contract import CMD_TOPIC, STATE_TOPIC
 from rig_interfaces.trust import EXIT_UNSIGNED_BRIDGE, UNSIGNED_BRIDGE_REASON
+from rig_interfaces.executor_choice import executor_name
 from rig_interfaces.episode_table import episode_keys, read_episodes_csv, write_episodes_csv
 
 SESSION_LOG = "session.mcap"  # in the session folder (the orchestrator's recorder writes it)
@@ -39,10 +40,14 @@ def run_graph_session(cfg: SessionConfig, out_dir: Path, mode: str = "lockstep",
               "ros_domain_id": result.domain_id, "bad_status_lines": result.bad_status_lines,
               "contaminated": result.contaminated, "foreign_publishers": result.foreign,
               "bad_input": result.bad_input, "authenticated": result.authenticated}
+    report["executor"] = executor_name()  # the rclpy executor every node spun (the environment they inherited)
     if result.scheduling:
         report["scheduling"] = result.scheduling
     if result.devices:  # the CL bridge's device: its backend (simulator or hardware) and system attributes
         report["devices"] = result.devices
+        record = (result.devices.get("agent") or {}).get("neural_record")
+        if record:  # the CL side's own recording, beside the MCAP (cl_bridge.neural_record)
+            report["neural_record"] = record
     mcap_path = out_dir / SESSION_LOG
     if not mcap_path.exists():
         report["complete"] = False
@@ -129,10 +134,11 @@ def authors_windows(cfg: SessionConfig, episodes) -> dict:
                                         "average_rally_length_5_20": late}}
 
 
-def run_inprocess_session(cfg: SessionConfig, out_dir: Path) -> dict:
+def run_inprocess_session(cfg: SessionConfig, out_dir: Path, record_culture: bool = True) -> dict:
+    """`record_culture`: a culture session also writes the culture's spikes and mapping (write_culture_record)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    result = run_session(cfg)
+    result = run_session(cfg, record_culture=record_culture)
     wall = time.monotonic() - t0
     write_episodes_csv(str(out_dir / "episodes.csv"), result.episodes)
     report = {"config": cfg.to_dict(), "mode": "lockstep", "via": "in-process", "complete": True,
@@ -142,11 +148,32 @@ def run_inprocess_session(cfg: SessionConfig, out_dir: Path) -> dict:
               "metrics": session_metrics(result.episodes),
               "metrics_paper_timing": session_metrics(result.episodes, timing="paper"),
               **authors_windows(cfg, result.episodes)}
+    record = getattr(result.player, "record", None)
+    if record is not None:
+        report["culture_activity"] = write_culture_record(record, out_dir, result.ticks * cfg.tick_s / 60.0)
     if result.episodes:
         plot_rally_lengths(result.episodes, str(figure_paths(out_dir / SESSION_LOG).rally_length),
                            title=session_title(cfg.to_dict(), via="in-process", mode="lockstep"))
     _write_report(out_dir, report)
     return report
+
+
+CULTURE_SPIKES, CULTURE_MAPPING = "spikes.npz", "culture_mapping.json"
+
+
+def write_culture_record(record, out_dir: Path, end_minute: float) -> dict:
+    """spikes.npz (the culture's spikes: times in ms, unit index, and what a unit is) and culture_mapping.json
+    (its input -> motor mapping over the session), for `rig analyze`; what metrics.json says of them."""
+    import numpy as np
+
+    t0 = time.process_time()
+    record.finish(end_minute)
+    arrays = record.arrays()
+    np.savez_compressed(out_dir / CULTURE_SPIKES, **arrays)
+    _write_json(out_dir / CULTURE_MAPPING, record.mapping())
+    return {"spikes_file": CULTURE_SPIKES, "mapping_file": CULTURE_MAPPING, "unit": record.unit,
+            "spikes": int(arrays["times_ms"].size), "spikes_bytes": (out_dir / CULTURE_SPIKES).stat().st_size,
+            "mapping_snapshots": len(record.mapping_minutes), "write_cpu_s": round(time.process_time() - t0, 3)}
 
 
 def summary_text(report: dict, out_dir: Path) -> str:
@@ -195,6 +222,11 @@ def summary_text(report: dict, out_dir: Path) -> str:
             lines.append("scheduling: " + entry["note"])
     if report.get("message_counts"):
         lines.append("messages: " + ", ".join(f"{t}={n}" for t, n in report["message_counts"].items()))
+    culture = report.get("culture_activity")
+    if culture:
+        lines.append(f"culture: {culture['spikes']} spikes ({culture['unit']}s) in {culture['spikes_file']}, the "
+                     f"input -> motor mapping at {culture['mapping_snapshots']} times in {culture['mapping_file']}: "
+                     f"`rig analyze {out_dir}` draws them")
     lines.append(f"outputs: {out_dir}/ (" + ", ".join(
         p.name for p in sorted(out_dir.iterdir()) if p.is_file()) + ")")
     return "\n".join(lines)

@@ -15,7 +15,8 @@ k * tick_ns exactly, so a stamp identifies its tick without any float rounding.
 | /agent/diagnostics | sensor_msgs/JointState      | stamp = stamp of the frame answered, name = keys, position = val |
 | /clock             | rosgraph_msgs/Clock         | simulated time of the latest tick                                |
 | /bridge/spikes     | sensor_msgs/JointState      | a neuron bridge: stamp = the frame's, name = CL channels,         |
-|                    |                             | position = spikes counted in that frame's window                 |
+|                    |                             | position = spikes counted in that frame's window (REALTIME: every |
+|                    |                             | 60 ms window once, stamp = session time at the window's end)     |
 | /bridge/stim       | sensor_msgs/JointState      | a neuron bridge: stamp = the frame's, frame_id = its kind, one    |
 |                    |                             | entry per delivered pulse: name = channel, position = current    |
 |                    |                             | (uA, first phase), velocity = onset in the window (us),          |

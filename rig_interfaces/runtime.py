@@ -2,6 +2,8 @@
 done or Ctrl-C, shut down cleanly."""
 from __future__ import annotations
 
+import faulthandler
+import os
 import signal
 import sys
 import time
@@ -10,7 +12,9 @@ from typing import Callable
 from rig_interfaces import contract as c
 from rig_interfaces import scheduling
 from rig_interfaces.config import SessionConfig, from_parameters, parameter_defaults
+from rig_interfaces.executor_choice import executor_name
 from rig_interfaces.status import HEARTBEAT_S, Status, StatusPipe, die_with_parent
+from rig_interfaces.stopping import done_spinning, obey_stops_between_callbacks, stop_received
 
 
 def declare_session_config(node) -> SessionConfig:
@@ -74,11 +78,16 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
     import rclpy
 
     die_with_parent()
+    try:
+        executor_kind = executor_name()
+    except ValueError as exc:  # one line, before anything starts
+        print(exc, file=sys.stderr)
+        return 2
     # before rclpy starts any thread, so every thread of the node inherits the policy (rig_interfaces.scheduling)
     note = scheduling.apply_from_env()
     if note:
         print(note, flush=True)
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     # rclpy's own handlers would shut the context down at the signal, before close() runs, and every line
@@ -87,16 +96,18 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
     node = executor = None
     code = 0
     try:
-        stop_spinning_on(STOP_SIGNALS)
+        obey_stops_between_callbacks(STOP_SIGNALS)  # a stop ends the loop between two callbacks (stopping)
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = make_executor(executor_kind)
         executor.add_node(node)
         beat, window = Heartbeat(node), AckWindow(node)
         # spin_once in a loop, not spin_until_future_complete: in rclpy 7.1 the latter adds a done-callback
         # to the future on every callback it runs, so a node's memory grew with every message it handled
         # (~150 B each: the recorder gained ~110 MB over 120 simulated minutes; bench/bench_recorder_memory.py)
-        while rclpy.ok() and not node.finished.done():
+        while rclpy.ok() and not node.finished.done() and not stop_received():
             executor.spin_once(timeout_sec=0.1)
+            if stop_received():
+                break
             beat.maybe_send()
             window.maybe_wait()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -104,12 +115,20 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
     except Exception as exc:
         if not rclpy.ok():
             pass  # a callback cut off by SIGINT / SIGTERM mid-publish: the shutdown the signal asked for
+        elif stop_received():
+            # the stop's interrupt of a stuck callback landed inside rclpy's C++ take: pybind11 turns the
+            # KeyboardInterrupt into "Unable to convert call argument '0'" (rig_interfaces.stopping). The stop
+            # was asked for, so it is one, said in one line.
+            print(f"stopped inside a callback ({type(exc).__name__}: {str(exc)[:80]})", file=sys.stderr)
         else:  # a real crash is reported with its cause, and the node still closes
             print(f"{type(exc).__name__}: {exc}", file=sys.stderr)
             code = 1
             raise
     finally:
-        ignore(STOP_SIGNALS)  # a second signal must not cut close() short; SIGKILL still can
+        done_spinning(STOP_SIGNALS)  # a second signal must not cut close() short; SIGKILL still can
+        # ... and nothing may keep it from ending: a close that hangs (seen once: a recorder whose orchestrator
+        # was SIGKILLed stayed asleep in a futex for 14 min) prints every thread's stack and exits 1
+        faulthandler.dump_traceback_later(CLOSE_LIMIT_S, exit=True)
         if node is not None:
             node.close()
             node.destroy_node()
@@ -118,26 +137,26 @@ def spin_node(make_node: Callable[[], "object"], args=None) -> int:
             executor.shutdown(timeout_sec=0)  # is gone, rclpy prints "Exception ignored ... InvalidHandle"
         if rclpy.ok():
             rclpy.shutdown()
+        faulthandler.cancel_dump_traceback_later()
     return code
+
+
+CLOSE_LIMIT_S = 120.0  # a node's close(): the recorder's MCAP summary and the bridge's neural record take seconds
+
+
+def make_executor(name: str):
+    """The executor `name` (one of EXECUTORS) names."""
+    if name == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
 
 
 # what stops a node: Ctrl-C, the orchestrator's stop, and the parent-death signal (rig_interfaces.status)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-def stop_spinning_on(signals) -> None:
-    """Each of `signals` raises KeyboardInterrupt in the spin loop, once, and leaves the context valid."""
-    def stop(signum, frame):
-        ignore(signals)
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    for sig in signals:
-        signal.signal(sig, stop)
-
-
-def ignore(signals) -> None:
-    for sig in signals:
-        signal.signal(sig, signal.SIG_IGN)
 
 
 class Heartbeat:
@@ -211,39 +230,3 @@ def drain(publishers, timeout_s: float = 1.0) -> None:
             pub.wait_for_all_acked(Duration(seconds=timeout_s))
         except Exception:  # context already invalid after SIGINT: nothing more can be delivered anyway
             return
-
-
-def every_role_filled(node, state_pub, cmd_sub) -> bool:
-    """The game's start condition: every role is filled, recognised by what a node does (contract.ROLE_ENDPOINTS),
-    not by its name, and the game's own endpoints are matched. Seen in the graph is not yet matched: the first
-    answer would be lost (and wait out a lockstep timeout) if the game's endpoints were not matched with the
-    encoder and recorder, and with the agent, too."""
-    def nodes(infos):
-        return {(i.node_namespace, i.node_name) for i in infos}
-
-    def filling(role):
-        ends = c.ROLE_ENDPOINTS[role]
-        sets = [nodes(node.get_subscriptions_info_by_topic(t)) for t in ends.subscribes]
-        sets += [nodes(node.get_publishers_info_by_topic(t)) for t in ends.publishes]
-        return set.intersection(*sets)
-
-    return (all(filling(role) for role in c.ROLE_ENDPOINTS) and state_pub.get_subscription_count() >= 2
-            and cmd_sub.get_publisher_count() >= 1)
-
-
-
-# A writer's first samples go only to the readers matched on its side by then: an answer published before the
-# recorder's subscription is matched is played by the game but never logged. So a node holds its first
-# publication until its readers are matched, or MATCH_WAIT_S passed (the encoder holds its first frames alike).
-MATCH_WAIT_S = 5.0
-
-
-def wait_until_matched(publishers_and_readers, wait_s: float = MATCH_WAIT_S) -> bool:
-    """Block (once, before a node's first publication) until each (publisher, n) has n matched readers, or wait_s
-    passed. Matching runs in DDS's own threads, so no spinning is needed. Returns whether all were matched."""
-    deadline = time.monotonic() + wait_s
-    while time.monotonic() < deadline:
-        if all(pub.get_subscription_count() >= n for pub, n in publishers_and_readers):
-            return True
-        time.sleep(0.005)
-    return False

@@ -5,6 +5,7 @@ refused (counted, logged) and replaced by an empty frame, so the closed loop nev
 """
 from __future__ import annotations
 
+import rig_interfaces.startup  # noqa: F401  first: run as a process, a stop during the imports below exits quietly
 import time
 
 from rclpy.node import Node
@@ -12,6 +13,7 @@ from rclpy.task import Future
 
 from rig_interfaces import contract as c
 from rig_interfaces.config import build_encoder
+from rig_interfaces.matching import MATCH_WAIT_S, linked_writer
 from rig_interfaces.qos import reader_qos, rig_qos
 from rig_interfaces.runtime import (authentic, counted_warning, declare_session_config, drain, session_trust,
                                     spin_node, status_pipe)
@@ -19,12 +21,12 @@ from rig_interfaces.services import NODE_OPTIONS, ParameterGuard
 from rig_interfaces.status import Status
 
 
-# At the session's start only, frames wait until this many subscriptions (the agent's and the recorder's) are
-# matched, or MATCH_WAIT_S passed: a frame published before the agent's subscription is matched on this side is
-# lost, and in LOCKSTEP the game then waits out its timeout for the answer. The game starts once it sees every
-# role in the graph, but under load this process can learn of the agent's subscription later than the game.
+# At the session's start only, frames wait until this many subscriptions (the agent's and the recorder's), and every
+# other the graph shows, are matched (rig_interfaces.matching), or MATCH_WAIT_S passed: a frame published before
+# the agent's subscription is matched on this side is lost, and in LOCKSTEP the game then waits out its timeout for
+# the answer. The game starts once it is matched with every role, but under load this process can learn of the
+# agent's subscription later than the game.
 MATCH_SUBSCRIBERS = 2
-MATCH_WAIT_S = 5.0
 
 
 class StimEncoderNode(Node):
@@ -69,7 +71,7 @@ class StimEncoderNode(Node):
         if not self._linked:
             now = time.monotonic()
             self._hold_since = self._hold_since or now
-            self._linked = (self.frame_pub.get_subscription_count() >= MATCH_SUBSCRIBERS
+            self._linked = (linked_writer(self, self.frame_pub, MATCH_SUBSCRIBERS)
                             or now - self._hold_since >= MATCH_WAIT_S)
             if not self._linked:
                 if self._flush_timer is None:

@@ -70,15 +70,18 @@ def test_the_example_bridge_plays_a_complete_session(tmp_path):
     assert metrics["game_end_statistics"]["timeouts"] == 0  # every tick was answered in time
 
 
-def test_a_bridge_under_an_undeclared_name_is_foreign(tmp_path):
+def test_a_bridge_under_an_undeclared_name_is_foreign_and_never_plays(tmp_path):
+    """The declared node never comes; an impostor doing its part does. The game does not start with it (a role is
+    filled only by the session's own node: rig_interfaces.matching), the startup ends the session saying what
+    the game waited for, and the recorder names the impostor."""
     rig, env, _ = start_external_session(tmp_path / "run", "--external-node", "cl_bridge", "--lockstep-timeout",
-                                         "0.2")
+                                         "0.2", "--startup-timeout", "15")
     out = finish(rig, run_bridge(dict(env, _tmp=str(tmp_path)), name="impostor"))
-    # the recorder names it once it has discovered it; a session whose recorder never did is not clean either: the
-    # game's commands played are not all in the log (rig.session.determinism_breaches)
-    named = rig.returncode == 3 and "/impostor on /paddle/cmd" in out
-    unseen = rig.returncode == 2 and "commands and the log holds" in out
-    assert named or unseen, out
+    assert rig.returncode == 3 and "/impostor on /paddle/cmd" in out, out
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["status"].startswith("the graph did not connect within 15 s (the game waits for: no cl_bridge "
+                                        "doing the agent's part"), metrics["status"]
+    assert "session starts" not in (tmp_path / "run" / "logs" / "pong_game.log").read_text()
 
 
 def test_a_bridge_that_does_not_sign_is_refused_in_one_line(tmp_path):

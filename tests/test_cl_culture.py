@@ -286,13 +286,18 @@ def test_config_round_trip_and_bad_values_fail_in_one_line():
 
 
 @pytest.mark.slow  # out of the fast tier: seconds of CPU (issue 17's measurement)
-def test_cheap_enough_for_accelerated_sessions():
-    """A minute of play-like stimulation (about 4 pulses per 60 ms window) well under a second of CPU."""
-    import time
+def test_a_minute_of_dense_play_like_stimulation_is_taken_whole():
+    """About 4 pulses per 60 ms window for a minute, as accelerated sessions give: every pulse is counted, the
+    stimulated electrode answers above its spontaneous rate in every 10 s of the minute (not only at the start),
+    and the spikes stay in order and in range. What this costs in CPU is a benchmark, not a test:
+    bench/bench_culture.py --projection."""
     schedule, end = place_code_schedule(5, 2, 60.0, rate_hz=41.0)
-    t = time.process_time()
-    drive(1, schedule, end)
-    assert time.process_time() - t < 3.0  # ~0.4 s here; generous for a shared machine
+    culture, t, c = drive(1, schedule, end)
+    assert culture.stats["pulses"] == len(schedule)
+    stimulated = LAYOUT.electrodes["s5"][0]
+    per_10_s = np.bincount(t[c == stimulated] // (10 * FRAMES_PER_SECOND), minlength=6)
+    assert per_10_s.size == 6 and (per_10_s > 2 * 10 * 1.0).all(), per_10_s  # > twice 10 s x 1 Hz spontaneous
+    assert np.all(np.diff(t) >= 0) and t.min() >= 0 and t.max() < end
     assert STEP_FRAMES == 25
 
 

@@ -1,12 +1,15 @@
 """`rig run --agent cl`: the CL-API bridge in its own Python >= 3.12 process plays real graph sessions on
 cl-sdk's simulator, with both data sources, and its death is reported clearly."""
+import importlib.util
 import json
 import os
+import re
 import signal
 import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import helpers
@@ -75,7 +78,8 @@ def test_sigkill_of_the_bridge_is_reported_and_the_log_closed(tmp_path, cl_ok):
         ps = subprocess.run(["pgrep", "-f", "cl_bridge.node"], capture_output=True, text=True).stdout.split()
         mine = [int(p) for p in ps if _parent_chain_has(int(p), rig.pid)]
         log = out / "logs" / "pong_game.log"
-        if mine and log.exists() and (out / "session.mcap").exists():
+        # the game starts once the bridge is configured and active, i.e. once its neural record has started
+        if mine and log.exists() and "session starts" in log.read_text() and (out / "session.mcap").exists():
             time.sleep(3)  # let it play a little
             bridge = mine[0]
     assert bridge is not None, "the bridge never started"
@@ -88,6 +92,15 @@ def test_sigkill_of_the_bridge_is_reported_and_the_log_closed(tmp_path, cl_ok):
     assert marked_processes(rig.pid) == []  # the bridge's simulator subprocess did not outlive the session
     check = helpers.rig("analyze", out / "session.mcap")
     assert check.returncode == 0, check.stdout + check.stderr
+    # cl-sdk's recording subprocess outlives the bridge long enough to finish the neural record (its end attributes
+    # were written with the orchestrator's SIGTERM for leftovers, and would be with SIGINT: both measured)
+    pytest.importorskip("h5py")
+    from recorder.neural_record import read_neural_record
+
+    records = sorted(out.glob("*_neural_record.h5"))
+    assert len(records) == 1, sorted(p.name for p in out.iterdir())
+    times, _ = read_neural_record(records[0]).spikes
+    assert len(times) > 0
 
 
 def _parent_chain_has(pid: int, ancestor: int) -> bool:
@@ -208,6 +221,18 @@ def _playing_producer(rig_proc, out, timeout_s=180):
     return None
 
 
+def tracebacks_but_the_interrupted_recorders(log: str):
+    """The log's tracebacks, less the one cl-sdk's recording subprocess prints when the bridge interrupts it (it
+    shares the bridge's stderr): announced by the bridge first, in the SDK's recording process, a KeyboardInterrupt.
+    Needed when the producer was killed mid-write: the subprocess then spins on the shared buffer for ever."""
+    from cl_bridge.neural_record import RECORDER_INTERRUPTED
+
+    blocks = re.findall(r"Traceback \(most recent call last\):\n(?:[ \t].*\n)*.*", log)
+    announced = RECORDER_INTERRUPTED in log
+    return [b for b in blocks if not (announced and "_recording_process.py" in b
+                                      and b.rstrip().endswith("KeyboardInterrupt"))]
+
+
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_a_dead_device_ends_the_session_incomplete_naming_the_fault(tmp_path, cl_ok, mode):
     """The simulator's data producer killed mid-session (as the issue's reporter did): the device clock stops.
@@ -236,7 +261,18 @@ def test_a_dead_device_ends_the_session_incomplete_naming_the_fault(tmp_path, cl
     assert m["devices"]["agent"]["backend"] == "simulator"
     assert "CONTAMINATED" not in text and "COMPLETE" not in text.replace("INCOMPLETE", "")
     log = (out / "logs" / "agent.log").read_text()
-    assert "Traceback" not in log
+    assert not tracebacks_but_the_interrupted_recorders(log), log
+    named = m["neural_record"]  # the device's own recording: closed all the same, and readable
+    assert named["closed"] and named["ended"].startswith(("closed", "interrupted (file closed")), named
+    if importlib.util.find_spec("h5py"):
+        from recorder.neural_record import read_neural_record
+
+        record = read_neural_record(out / named["file"])
+        assert len(record.spikes.times_s) > 0
+        if named["ended"].startswith("closed"):  # the fault and the end are the record's last events
+            assert [e["event"] for e in record.events][-2:] == ["device_fault", "session_end"], record.events[-3:]
+        # else the recording subprocess was stuck on the buffer the producer died writing, and interrupted: it
+        # closed its file without the events it had not yet reached (docs/cl_bridge.md); seen 2 runs in ~8
 
 
 STANDIN = ROOT / "tests" / "cl_standin"  # a stand-in `cl` of a CL1 (the device API only): tests/cl_standin/cl
@@ -283,7 +319,9 @@ def test_on_hardware_a_lost_control_ends_the_session_naming_it(tmp_path, cl_ok):
     assert run.returncode == 2, run.stdout + run.stderr
     m = metrics_of(tmp_path)
     assert m["verdict"] == "INCOMPLETE" and m["exit_codes"]["agent"] == 1, m["status"]
-    assert m["status"].startswith("cl_bridge: device fault while stimulating and reading: ControlRequiredError")
+    # REALTIME reads on its own timer (cl_bridge.realtime), so the loss may surface in a read or in a frame's work
+    assert re.match(r"cl_bridge: device fault while (stimulating and )?reading: ControlRequiredError", m["status"]), \
+        m["status"]
     assert "stimulation interrupted" in m["status"]
 def test_a_layout_over_the_aggregate_limits_is_refused_at_start_up_by_the_bridge(tmp_path, cl_ok):
     """Past `rig run`'s own check (run_graph_session directly, as a script would): the bridge refuses to configure
@@ -307,3 +345,87 @@ def test_a_layout_over_the_aggregate_limits_is_refused_at_start_up_by_the_bridge
     logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").glob("*.log"))
     assert "Traceback" not in logs and "device open" not in log
     assert sum("drives 5 channels" in line for line in log.splitlines()) == 1
+
+
+def test_a_realtime_session_reads_every_window_once_keeps_its_plans_in_order_and_none_late(tmp_path, cl_ok):
+    """`rig run --agent cl --realtime` (issue 19 part 3): the bridge's read windows tile the device's time, from
+    its own metrics and, independently, from the recorded /bridge/spikes (one message per 60 ms window, stamped
+    on the device's clock); no plan was out of order; no burst pulse lost; and every pulse the simulator records
+    having given landed exactly when it was planned (a plan in the past would have run late, off its plan)."""
+    from recorder.mcap_io import read_messages
+
+    out = tmp_path / "rt"
+    run = rig("run", "--agent", "cl", "--realtime", "--minutes", "0.5", "--no-progress", "--out", out, timeout=600)
+    assert run.returncode == 0 and "COMPLETE" in run.stdout, run.stdout + run.stderr
+    m = metrics_of(out)
+    rt = m["devices"]["agent"]["realtime"]
+    assert rt["ordering_errors"] == 0 and rt["lost_burst_pulses"] == 0, rt
+    assert rt["read_twice"] == 0 and abs(rt["coverage"] - 1.0) <= 0.01, rt
+    assert rt["answers"] >= m["message_counts"]["/paddle/cmd"] > 100, rt
+    # every plan was handed to the SDK at least 120 us ahead of the device's now, measured just before plan.run;
+    # only a process descheduled between that check and the SDK's own can still land one late (busy machine)
+    assert rt["pulses_given_on_plan"] > 50 and rt["pulses_given_off_plan"] <= rt["pulses_given_on_plan"] // 100, rt
+    assert not any("RunTimestampOrderError" in k or "would be RunTimestampOrderError" in k
+                   for k in m.get("bad_input", {}).get("agent", {}))
+    stamps = [rec.message.header.stamp.sec * 10**9 + rec.message.header.stamp.nanosec
+              for rec in read_messages(str(out / "session.mcap"), ["/bridge/spikes"])]
+    window_ns = 60_000_000
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert len(stamps) > 400 and all(g >= window_ns for g in gaps)  # no window twice, none overlapping
+    covered = len(stamps) * window_ns / (stamps[-1] - stamps[0] + window_ns)
+    assert covered >= 0.99, covered  # the windows cover the recorded span (gaps: the grid's counted re-phasing)
+
+
+def test_a_bridged_session_leaves_its_neural_record_named_and_read_by_analyze_and_export_nwb(tmp_path, cl_ok):
+    """The CL side's own recording beside the MCAP (issue 19, part 6), through the graph: named in metrics.json
+    and closed, read back by the rig's reader (h5py, no cl) and consistent with the log (the spikes of every
+    window /bridge/spikes counted, one stimulation per pulse /bridge/stim logged), used by `rig analyze` for the
+    neural figure and by `rig export-nwb` for the Units."""
+    pytest.importorskip("h5py")
+    from recorder.mcap_io import read_messages
+    from recorder.neural_record import read_neural_record
+
+    out = tmp_path / "s"
+    run = rig_run(out, "--minutes", "0.5", "--seed", "4", "--agent-param", "source=culture")
+    assert run.returncode == 0 and "COMPLETE" in run.stdout, run.stdout + run.stderr
+    named = metrics_of(out)["neural_record"]
+    assert named["closed"] and named["ended"] == "closed" and not named["raw_samples"], named
+    record = read_neural_record(out / named["file"])
+    assert record.rig_time and record.raw_samples is None
+    counted, pulses = np.zeros(64, dtype=np.int64), 0
+    in_record = np.zeros(64, dtype=np.int64)
+    times, channels = record.spikes
+    for rec in read_messages(str(out / "session.mcap"), ["/bridge/spikes", "/bridge/stim"]):
+        if rec.topic == "/bridge/stim":
+            pulses += len(rec.message.name)
+            continue
+        stamp = rec.message.header.stamp
+        tick = round((stamp.sec + stamp.nanosec / 1e9) / 0.06)
+        inside = (times >= tick * 0.06 - 1e-9) & (times < (tick + 1) * 0.06 - 1e-9)
+        in_record += np.bincount(channels[inside], minlength=64)
+        counted += np.asarray(rec.message.position, dtype=np.int64)
+    assert counted.sum() > 100 and np.array_equal(in_record, counted)
+    assert len(record.stims.times_s) == pulses > 0
+    names = [e["event"] for e in record.events]
+    assert names[0] == "session_start" and names[-1] == "session_end" and "rally_start" in names
+    analyzed = rig("analyze", out / "session.mcap")
+    assert analyzed.returncode == 0, analyzed.stdout + analyzed.stderr
+    assert f"neural record: {named['file']}: {len(times)} spikes" in analyzed.stdout
+    assert "from the neural record's spike times" in analyzed.stdout and (out / "neural.png").exists()
+    # the raster and the network bursts come from the same record (recorder/culture_activity.py)
+    assert f"culture: {int((times >= 0).sum())} spikes" in analyzed.stdout and (out / "culture_activity.png").exists()
+    pytest.importorskip("pynwb")
+    exported = rig("export-nwb", out)
+    assert exported.returncode == 0, exported.stdout + exported.stderr
+    from pynwb import NWBHDF5IO
+
+    with NWBHDF5IO(str(out / "session.nwb"), "r") as io:
+        units = io.read().units
+        per_channel = {int(ch): np.asarray(units.get_unit_spike_times(i)) for i, ch in enumerate(units["channel"][:])}
+    assert sum(len(t) for t in per_channel.values()) == int((times >= 0).sum())
+    for ch, t in per_channel.items():
+        assert np.allclose(t, np.sort(times[(channels == ch) & (times >= 0)]))
+    if importlib.util.find_spec("nwbinspector"):  # the Units pass nwbinspector as the rest of the file does
+        from test_nwb import inspector_findings
+
+        assert inspector_findings(out / "session.nwb") == []

@@ -91,7 +91,9 @@ def test_realtime_windows_follow_the_device_clock(hardware, tmp_path, monkeypatc
     monkeypatch.setenv("CL_STANDIN_LOG", str(log))
     with device() as dev:
         now = dev.timestamp()
-        ws, rs = dev.next_window_start(), dev.latest_window_start()
+        # 20 ms ahead, not the default 1 ms: the stand-in's clock is the wall clock, and a loaded machine can
+        # deschedule the test between here and the plan long enough for the pulse to be refused as late, rightly
+        ws, rs = dev.next_window_start(margin_us=20_000), dev.latest_window_start()
         assert now >= 987_654_321 and now < ws < now + FRAMES_PER_WINDOW
         assert rs + FRAMES_PER_WINDOW <= dev.timestamp() + dev.readout_lag and rs > now - 2 * FRAMES_PER_WINDOW
         assert dev.stimulate([Pulse(S[0], 1000, 200, 1.0)], ws) == 1
@@ -116,7 +118,9 @@ def test_plans_out_of_order_are_refused_before_the_device_would_raise(hardware):
 def test_a_full_channel_queue_refuses_that_plan_and_plays_on(hardware, monkeypatch):
     monkeypatch.setenv("CL_STANDIN_QUEUE_FULL", "2")  # every second plan
     with device() as dev:
-        ws = dev.next_window_start(margin_us=5_000)
+        # 20 ms ahead: with 5 ms a loaded machine (4 busy processes) descheduled the test long enough for its
+        # first pulse to be refused as late, rightly, and only 1 of 3 was given
+        ws = dev.next_window_start(margin_us=20_000)
         given = dev.stimulate([Pulse(S[0], 0, 200, 1.0), Pulse(S[1], 10_000, 200, 1.0),
                                Pulse(S[2], 20_000, 200, 1.0)], ws)
         assert given == 2 and dev.refused["sdk: ChannelQueueFull"] == 1

@@ -97,6 +97,40 @@ def test_the_spikes_do_not_depend_on_the_blocks_they_are_read_in(chunk):
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
+def _game_like_schedule(seconds, seed):
+    """Pulses as a game gives them: a sensory and a paddle electrode at 20 Hz most of the time, and now and then
+    all eight sensory electrodes at once (the hit burst), so that many neurons fire in one step."""
+    rng = np.random.default_rng(seed)
+    sensory = [LAYOUT.electrodes[f"s{i}"][0] for i in range(8)]
+    paddle = [LAYOUT.electrodes[f"p{i}"][0] for i in range(8)]
+    out = []
+    for t in range(0, int(seconds * FRAMES_PER_SECOND), 50 * MS):
+        if rng.random() < 0.03:
+            out += [(t + k * 10 * MS, c, 2.25) for k in range(5) for c in sensory]
+        else:
+            out += [(t, int(rng.choice(sensory)), SENSORY_UA), (t + 25 * MS, int(rng.choice(paddle)), SENSORY_UA)]
+    return out
+
+
+@pytest.mark.parametrize("seed, plasticity, chunk", [(1000, True, 1500), (1001, True, 97), (1002, False, 1500)])
+def test_the_fast_step_gives_the_reference_steps_spikes_potentials_and_weights_bit_for_bit(seed, plasticity, chunk):
+    """network.py's step is written for speed; tests/cl_network_reference.py does the same equations plainly
+    (the code the confirmatory runs used). Same seed and pulses: the same spikes and the same state, exactly."""
+    from cl_network_reference import ReferenceNetworkCulture
+
+    schedule = _game_like_schedule(8.0, seed)
+    fast, plain = NetworkCulture(LAYOUT, seed, plasticity=plasticity), \
+        ReferenceNetworkCulture(LAYOUT, seed, plasticity=plasticity)
+    a, b = run(fast, 8.0, chunk, schedule), run(plain, 8.0, chunk, schedule)
+    assert a[0].size > 1000  # enough activity to mean something, bursts included
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    for name in ("v", "weights", "_trace", "_resources", "_last_spike"):
+        assert np.array_equal(getattr(fast, name), getattr(plain, name)), name
+    assert fast.stats == plain.stats
+    if plasticity:  # STDP did act, so the weights compared are not just the initial ones
+        assert not np.array_equal(fast.weights, NetworkCulture(LAYOUT, seed).weights)
+
+
 def test_seeds_differ_and_the_initial_mapping_is_random_not_topographic():
     """The designed projection made s_i drive 'up' in proportion to i; a random wiring has no such order."""
     corr = []

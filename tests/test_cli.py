@@ -115,3 +115,20 @@ def test_a_leased_domain_gets_one_line(tmp_path):
     assert "/paddle/cmd" in info.stdout and "geometry_msgs/msg/TwistStamped" in info.stdout
 
 
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--stall-timeout", "0"], "argument --stall-timeout: must be > 0, got 0.0"),
+    (["--stall-timeout", "soon"], "argument --stall-timeout: 'soon' is not a number"),
+    (["--stall-timeout", "5"], "--stall-timeout 5 must exceed --lockstep-timeout (10 s)"),
+    (["--stall-timeout", "9", "--lockstep-timeout", "2", "--realtime"], "must exceed the post-miss wait"),
+    (["--stall-timeout", "30", "--in-process"], "--stall-timeout watches the graph's node processes"),
+])
+def test_a_stall_timeout_no_session_could_keep_gets_one_line(tmp_path, extra, says):
+    """Refused before any node starts (and before --out is made), in one error line (argparse's own refusals of a
+    value that is no positive number come after its usage lines, as for every option)."""
+    r = rig("run", *extra, "--out", tmp_path / "s", timeout=120)
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("rig run: error: ")]
+    assert r.returncode != 0 and len(errors) == 1 and says in errors[0], r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "s").exists()

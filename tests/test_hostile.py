@@ -61,11 +61,19 @@ def assert_contaminated_by_the_rogue(report, topic):
     assert f"/rogue on {topic}" in report["foreign_publishers"], report["foreign_publishers"]
 
 
+# A rogue's writer can take seconds to be matched with the game's reader (discovery's retries), and a short
+# session on an idle machine plays ~750 ticks a second: 4 rallies were over in 1.3 s, before any of its commands
+# reached the game. Sessions that must show the game's own refusals are long enough for the match to happen.
+REFUSAL_EPISODES = 30
+
+
 @pytest.fixture(scope="module")
 def every_attack_but_a_second_agent(tmp_path_factory):
-    """One session under four attacks at once (they cannot change the table, so it must equal in-process)."""
+    """One session under four attacks at once (they cannot change the table, so it must equal in-process). The
+    game's own count of the flood's commands needs the rogue matched: 5 rallies (~2 s idle) were over before it
+    was, on an idle machine, every time in 4 runs."""
     tmp_path = tmp_path_factory.mktemp("attacked")
-    cfg = SessionConfig(seed=8, episodes=5)
+    cfg = SessionConfig(seed=8, episodes=REFUSAL_EPISODES)
     return attacked_session(tmp_path, "flood,forged-events,garbage,loud-frames", cfg), tmp_path, cfg
 
 
@@ -128,12 +136,6 @@ def assert_commands_refused_and_table_intact(report, tmp_path, cfg):
     # no rogue command was played: the game's table is the one the session's agent alone plays in-process
     assert game_table(tmp_path) == episode_keys(run_session(cfg).episodes)
     assert report["log_matches_game_counters"] is True
-
-
-# A rogue's writer can take seconds to be matched with the game's reader (discovery's retries), and a short
-# session on an idle machine plays ~750 ticks a second: 4 rallies were over in 1.3 s, before any of its commands
-# reached the game. Sessions that must show the game's own refusals are long enough for the match to happen.
-REFUSAL_EPISODES = 30
 
 
 def test_a_spoofed_agent_name_plays_nothing(tmp_path):

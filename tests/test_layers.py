@@ -25,7 +25,8 @@ DEFINED_IN = {
 # never sees a frame's kind). (Role names such as "agent" are ordinary words: see the node-name test below.)
 ALSO_DEFINED = {"hit": {"agent_node/decoding.py"}, "miss": {"agent_node/decoding.py"},
                 "none": {"experiment/figures.py"},
-                "predictable": {"cl_bridge/culture.py"}, "unpredictable": {"cl_bridge/culture.py"}}
+                "predictable": {"cl_bridge/culture.py"}, "unpredictable": {"cl_bridge/culture.py"},
+                "stopped": {"cl_bridge/neural_record.py"}}  # there: cl-sdk's Recording.status, not the status pipe's
 
 
 def string_constants(path: Path):

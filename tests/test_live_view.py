@@ -233,7 +233,9 @@ def test_a_live_view_serves_every_topic_decimated_view_only_on_loopback_and_chan
     from rig.session import run_graph_session
     from rig_interfaces.config import SessionConfig
 
-    cfg, port = SessionConfig(seed=7, episodes=4), free_port()
+    # 12 rallies: the live view runs at nice 19, and with four busy processes beside it a 4-rally session was over
+    # before it had forwarded a single /stim/frame
+    cfg, port = SessionConfig(seed=7, episodes=12), free_port()
     viewer = Viewer(port)
     try:
         viewed = run_graph_session(cfg, tmp_path / "viewed", progress=False, live_view_port=port)

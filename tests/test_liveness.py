@@ -122,3 +122,51 @@ def test_a_lockstep_session_beside_8_busy_processes_is_the_idle_session(tmp_path
     assert logged_actions(tmp_path / "session.mcap") == reference.actions
     assert episode_keys(read_episodes_csv(str(tmp_path / "game_episodes.csv"))) == episode_keys(reference.episodes)
     assert report["log_matches_game_counters"] is True
+
+
+def test_rig_run_stall_timeout_sets_the_bound(tmp_path):
+    """`rig run --stall-timeout 4`: an agent stopped once the game has started ends the session INCOMPLETE, naming
+    it, by that bound and not the default 60 s (its status says how long the agent stood still)."""
+    import json
+    import re
+    from pathlib import Path
+
+    from helpers import rig_process
+    from rig.liveness import STALL_TIMEOUT_S
+
+    out = tmp_path / "s"
+    proc = rig_process("run", "--episodes", "200", "--lockstep-timeout", "1", "--stall-timeout", "4",
+                       "--no-progress", "--out", out)
+    agent = None
+    try:
+        deadline = time.monotonic() + 180  # generous: a busy machine
+        game_log = out / "logs" / "pong_game.log"
+        while time.monotonic() < deadline and proc.poll() is None and not (
+                game_log.exists() and "session starts" in game_log.read_text()):
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()[0]
+        mark = f"RIG_PARENT_PID={proc.pid}".encode()
+        for p in Path("/proc").iterdir():
+            try:
+                if p.name.isdigit() and mark in (p / "environ").read_bytes().split(b"\0") and \
+                        b"agent_node.node" in (p / "cmdline").read_bytes():
+                    agent = int(p.name)
+            except OSError:
+                continue
+        assert agent is not None, "no agent process"
+        os.kill(agent, signal.SIGSTOP)
+        output, _ = proc.communicate(timeout=300)
+    finally:
+        if agent is not None:
+            try:
+                os.kill(agent, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 2, output  # INCOMPLETE
+    status = json.loads((out / "metrics.json").read_text())["status"]
+    m = re.match(r"agent made no progress for (\d+) s", status)
+    assert m and "SIGSTOP" in status, status
+    assert 4 <= int(m.group(1)) < STALL_TIMEOUT_S, status  # the bound given, not the default

@@ -96,3 +96,38 @@ def test_the_ablation_registers_its_own_preset_with_its_own_report():
     with pytest.raises(SweepError, match="the ablation preset sets every group's switches itself"):
         spec_from_preset("ablation", switches={"belief": "authors"})
     assert PRESETS["paper"].report is None and not PRESETS["paper"].own_switches
+
+
+def _row(variant: str, holds: bool) -> dict:
+    return {"variant": variant, "tests": [], "holds": holds, "n": 0}
+
+
+def test_a_switch_named_for_a_claim_that_does_not_hold_is_said_to_hold_it_back():
+    """The fourth column names switches that turn a verdict; for a claim that does not hold that is a switch whose
+    removal makes it hold, and the words must say so (not 'carry')."""
+    from experiment.ablation import SWITCH_COLUMN, summary_markdown
+
+    claim = paper_claims.BY_KEY["cfl4-improves"]
+    rows = [_row("authors", False), _row("corrected", False), _row("authors -bins", True),
+            _row("authors -belief", False), _row("corrected +belief", True), _row("corrected +bins", False)]
+    lines = summary_markdown({"episodes": {("CFL-4 @authors", 0): []}, "config": {"episodes": 70}}, [(claim, rows)])
+    assert any(SWITCH_COLUMN in ln for ln in lines) and "or hold it back" in SWITCH_COLUMN
+    row = next(ln for ln in lines if ln.startswith("| **cfl4-improves**"))
+    switches = row.rsplit("|", 2)[1]
+    assert "held back on the authors' side by `bins` (without any one of them: holds)" in switches
+    assert "carried on the corrected rig by `belief` alone (then: holds)" in switches
+    assert "carried on the authors' side" not in switches and "`belief`" not in switches.split(";")[0]
+
+
+def test_the_switch_phrases_follow_each_sides_verdict():
+    from experiment.ablation import switch_phrases
+
+    effect, null = paper_claims.BY_KEY["cfl-memory"], paper_claims.BY_KEY["aif-null"]
+    assert switch_phrases(effect, True, True, ["belief"], ["bins"]) == [
+        "carried on the authors' side by `belief` (without any one of them: does not hold)",
+        "broken on the corrected rig by `bins` alone (then: does not hold)"]
+    assert switch_phrases(effect, True, False, [], []) == []
+    # a null that is not shown: a switch whose removal shows it holds it back, and the verdict words are the null's
+    held = switch_phrases(null, False, False, ["bins", "belief"], [])
+    assert held == ["held back on the authors' side by `bins`, `belief` (without any one of them: "
+                    "holds: equivalent within +-0.2)"]

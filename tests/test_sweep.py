@@ -4,6 +4,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -287,8 +288,6 @@ def test_ctrl_c_keeps_finished_sessions_and_a_rerun_resumes(tmp_path):
     while time.monotonic() < deadline and len(list(tmp_path.glob("cache/*/*.json"))) < 3:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
-    # the pool's workers take the interrupt as their session's result and still play the few sessions already
-    # handed to them (concurrent.futures' call queue) before the sweep can exit: a minute or more under load
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, (out, err)
     assert "resume" in err
@@ -310,3 +309,67 @@ def test_tables_come_as_parquet_too_with_the_same_rows(tmp_path):
         assert [r["seed"] for r in table] == [r["seed"] for r in csv_rows]
     rallies = pq.read_table(tmp_path / "rallies.parquet").to_pylist()
     assert [r["hits"] for r in rallies] == [r["hits"] for r in read_table(tmp_path / "rallies.csv")]
+
+
+def _children(pid: int) -> dict:
+    """{child pid: its start time in clock ticks} of every live process whose parent is `pid`, from /proc."""
+    kids = {}
+    for d in Path("/proc").iterdir():
+        stat = _stat(d.name) if d.name.isdigit() else None
+        if stat and int(stat[1]) == pid:
+            kids[int(d.name)] = stat[19]
+    return kids
+
+
+def _stat(pid) -> list:
+    """/proc/PID/stat's fields after the command name (state, ppid, ...), or [] if that process is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return []
+    return text[text.rindex(")") + 2:].split()
+
+
+def _still_running(pid: int, started: str) -> bool:
+    # the same process (not a reused pid) and not a zombie waiting to be reaped
+    stat = _stat(pid)
+    return bool(stat) and stat[19] == started and stat[0] != "Z"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("whom", ["process group", "sweep process"])
+def test_ctrl_c_stops_the_pool_workers_and_keeps_only_whole_sessions(tmp_path, whom):
+    """Ctrl-C from a terminal (the whole group) or a SIGINT to the sweep alone: its workers end at once, in the
+    middle of their sessions and with more queued, and the cache holds the finished sessions, each whole."""
+    import signal
+    import time
+
+    from experiment.cache import read_cache
+
+    args = ["experiment", "--out", tmp_path, "--groups", "random,CFL-1", "--seeds", "20", "--episodes", "40",
+            "--jobs", "2", "--no-progress"]
+    proc = rig_process(*args, start_new_session=True, stderr=subprocess.PIPE)
+    deadline, workers = time.monotonic() + 300, {}
+    while time.monotonic() < deadline and proc.poll() is None and not list(tmp_path.glob("cache/*/*.json")):
+        workers.update(_children(proc.pid))
+        time.sleep(0.05)
+    workers.update(_children(proc.pid))
+    assert proc.poll() is None and len(workers) == 2, workers  # a session cached, 39 more to go
+    if whom == "process group":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=300)  # generous: the point is it does not play the queue out
+    assert proc.returncode == 130, (out, err)
+    lines = [ln for ln in err.splitlines() if ln.startswith("rig experiment:")]
+    assert len(lines) == 1 and "interrupted; kept" in lines[0], err
+    assert "Traceback" not in err, err
+    assert not [pid for pid, t in workers.items() if _still_running(pid, t)], "a worker outlived the sweep"
+    entries = list(tmp_path.glob("cache/*/*.json"))
+    assert 1 <= len(entries) < 40
+    for e in entries:
+        entry = read_cache(e, e.parent.name)
+        assert entry is not None and entry["seed"] == int(e.stem), e
+        assert len(entry["episodes"]) == 40  # a whole session: all its rallies
+    assert not list(tmp_path.glob("cache/*/.*.tmp"))  # no half-written entry left behind
+    assert f"kept {len(entries)} finished sessions" in lines[0]

@@ -84,7 +84,7 @@ def add_arguments(ex) -> None:
 
 
 def run(args) -> int:
-    from experiment.executors import run_sweep
+    from experiment.executors import SweepInterrupted, run_sweep
     from experiment.spec import PRESETS, SweepError, spec_from_preset
 
     try:
@@ -124,8 +124,13 @@ def run(args) -> int:
         res = run_sweep(spec, args.out, runner, jobs=jobs, scheduler=args.scheduler, progress=progress)
     except SweepError as exc:
         raise SystemExit(f"rig experiment: error: {exc}")
-    except KeyboardInterrupt:
-        print(f"\nrig experiment: interrupted; finished sessions are cached in {args.out / 'cache'}: run the same "
+    except SweepInterrupted as stop:
+        # one line: the progress bar, if any, has already ended its own
+        print(f"rig experiment: interrupted; kept {stop.kept} finished sessions (+{stop.cached} cached before) in "
+              f"{args.out / 'cache'}, {stop.not_run} not run: run the same command again to resume", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # before the sessions started or while the tables were written
+        print(f"rig experiment: interrupted; finished sessions are cached in {args.out / 'cache'}: run the same "
               f"command again to resume", file=sys.stderr)
         return 130
     print(f"sessions: {n} ({res.computed} computed, {res.cached} from cache, {len(res.failures)} failed) "

@@ -53,7 +53,8 @@ def run(args) -> int:
     out = args.out or path.with_suffix(".nwb")
     facts = SessionFacts(config=log.config or {}, session_id=session_id(path), file_sha256=file_sha256(str(path)),
                          source=f"dishbrain-rig {package_version()} (rig export-nwb)")
-    nwb = build_nwb(timeline, log.episodes, facts, layout)
+    record = neural_record_of(path) if layout is not None else None
+    nwb = build_nwb(timeline, log.episodes, facts, layout, record)
     try:
         write_nwb(nwb, str(out))
     except OSError as exc:
@@ -64,9 +65,31 @@ def run(args) -> int:
           f"{len(timeline.state_s)} states, {len(timeline.command_s)} commands"
           + (f", {len(timeline.spike_window_s)} spike-count windows, {len(timeline.pulses)} delivered pulses"
              if layout is not None else ""))
+    if record is not None:
+        print(f"  units: {len(set(record.spikes.channels.tolist()))} channels, {len(record.spikes.times_s)} spike "
+              f"times from the neural record {Path(record.path).name}")
     if timeline.skipped:
         print("  skipped (break the contract): " + ", ".join(f"{t} {n}" for t, n in sorted(timeline.skipped.items())))
     return 0
+
+
+def neural_record_of(path: Path):
+    """The CL session's neural record beside its log (spike times for the Units), or None: none there, or one
+    that cannot be read (one warning line: the file is written without Units)."""
+    from recorder.neural_record import NeuralRecordError, find_neural_record, read_neural_record
+
+    found = find_neural_record(path.parent)
+    if found is None:
+        return None
+    try:
+        record = read_neural_record(found)
+    except NeuralRecordError as exc:
+        options.warn(COMMAND, f"no Units: {exc}")
+        return None
+    if not record.rig_time:
+        options.warn(COMMAND, f"no Units: {found.name} has no rig events to place its spikes in the session's time")
+        return None
+    return record
 
 
 def session_id(path: Path) -> str:

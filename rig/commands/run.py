@@ -28,6 +28,8 @@ SAFETY_LIMITS = (("--max-amplitude-mv", "max_amplitude_mv", "mV", "amplitude"),
 
 
 def add_arguments(parser) -> None:
+    from pong_game_node.game import DEFAULT_MISS_WAIT_S
+    from rig.liveness import STALL_TIMEOUT_S
     from rig_interfaces.config import DEFAULT_TICK_S
     from stim_encoder.encoding import RIG_MAXIMA
 
@@ -52,6 +54,11 @@ def add_arguments(parser) -> None:
                              "and the recorder at nice 19; 'normal' leaves every node at the default scheduling")
     parser.add_argument("--lockstep-timeout", type=positive_float, default=10.0, metavar="S",
                         help="LOCKSTEP: wall seconds to wait for a command before the paddle stays (default 10)")
+    parser.add_argument("--stall-timeout", type=positive_float, default=None, metavar="S",
+                        help=f"end the session INCOMPLETE, naming the node, when one node's work stands still for S "
+                             f"wall seconds (stopped, hung, frozen; never a merely slow one). Default "
+                             f"{STALL_TIMEOUT_S:g}, or twice --lockstep-timeout if that is longer; it must exceed "
+                             f"--lockstep-timeout, and with --realtime the post-miss wait ({DEFAULT_MISS_WAIT_S:g} s)")
     parser.add_argument("--in-process", action="store_true",
                         help="run the same cores in this process without ROS (fast; no MCAP)")
     options.add_domain_id_argument(parser, help="ROS_DOMAIN_ID to use (default: a free one, locked for the run)")
@@ -158,6 +165,25 @@ def session_config(args):
         fail(str(exc))
 
 
+def stall_timeout_s(args):
+    """--stall-timeout, checked against what a session that plays on still does: a game waiting out its lockstep
+    timeouts plays a tick per timeout, and REALTIME's post-miss wait asks no command of the agent."""
+    from pong_game_node.game import DEFAULT_MISS_WAIT_S
+
+    bound = args.stall_timeout
+    if bound is None:
+        return None
+    if args.in_process:
+        fail("--stall-timeout watches the graph's node processes: drop --in-process")
+    if not bound > args.lockstep_timeout:
+        fail(f"--stall-timeout {bound:g} must exceed --lockstep-timeout ({args.lockstep_timeout:g} s): a game "
+             f"waiting out its timeouts is still playing")
+    if args.realtime and not bound > DEFAULT_MISS_WAIT_S:
+        fail(f"--stall-timeout {bound:g} must exceed the post-miss wait with --realtime ({DEFAULT_MISS_WAIT_S:g} s "
+             f"without a command)")
+    return bound
+
+
 def live_view_port(args):
     """--foxglove's port, checked before any node starts: the extra is installed and the port free on loopback."""
     import socket
@@ -216,6 +242,14 @@ def run(args) -> int:
                 cl_python()
         except ClUnavailable as exc:
             fail(str(exc))
+    if not args.in_process:
+        from rig_interfaces.executor_choice import executor_name
+
+        try:
+            executor_name()  # RIG_EXECUTOR: every node would refuse to start with another value
+        except ValueError as exc:
+            fail(str(exc))
+    stall = stall_timeout_s(args)
     port = live_view_port(args)
     out = writable_folder(args)
     if args.in_process and args.realtime:
@@ -230,7 +264,8 @@ def run(args) -> int:
                                        progress=False if args.no_progress else None, domain_id=args.domain_id,
                                        lockstep_timeout_s=args.lockstep_timeout, strict=args.strict,
                                        scheduling=args.scheduling, startup_timeout_s=options.startup_timeout_s(args),
-                                       unauthenticated_bridge=args.unauthenticated_bridge, live_view_port=port)
+                                       unauthenticated_bridge=args.unauthenticated_bridge, live_view_port=port,
+                                       stall_timeout_s=stall)
     except DomainBusy as exc:
         fail(str(exc))
     except OSError as exc:  # e.g. the disk filled up: every node has been stopped by then

@@ -300,9 +300,11 @@ def test_bridge_with_the_device_on_the_culture_moves_toward_the_ball():
 @needs_cl
 def test_realtime_stimulate_ahead_and_read_the_latest_window():
     with ClDevice(2, "noise", accelerated=False, allowed_channels=LAYOUT.stimulable_channels) as device:
-        ws = device.next_window_start()
+        # 20 ms of margin, not the bridge's 1 ms: on a busy machine this process can be descheduled between
+        # placing the window and queuing its pulses (a pulse then late is refused, as it should be; not this test)
+        ws = device.next_window_start(margin_us=20_000)
         assert device.stimulate([Pulse(S[3], 0, 200, 1.0), Pulse(S[3], 20_000, 200, 1.0)], ws) == 2
-        time.sleep(0.12)
+        time.sleep(0.2)
         start = device.latest_window_start(FRAMES_PER_WINDOW)
         assert start >= ws
         device.read_spike_counts(ws, FRAMES_PER_WINDOW)
