@@ -160,6 +160,16 @@ def run_sweep(spec: SweepSpec, out_dir: Path, runner: Runner, jobs: Optional[int
     bar = progress(len(todo)) if progress else None
     done = 0
 
+    unwritten: dict = {}  # a finished session's entry while it is being written: a Ctrl-C then cannot lose it
+
+    def store(task: Task, payload: dict) -> None:
+        entry = dict(payload, key=task.key, group=task.group.name, seed=task.seed, via=spec.via,
+                     config=task.cfg.to_dict())
+        path = cache_path(out_dir, task.key, task.seed)
+        unwritten[path] = entry
+        write_atomic(path, json.dumps(entry, default=str))
+        del unwritten[path]
+
     def finish(task: Task, payload: dict) -> None:
         nonlocal done
         done += 1
@@ -167,9 +177,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, runner: Runner, jobs: Optional[int
             failures.append({"group": task.group.name, "seed": task.seed, "config": canonical(task.cfg.to_dict()),
                              "error": payload["error"], "traceback": payload.get("traceback", "")})
         else:
-            entry = dict(payload, key=task.key, group=task.group.name, seed=task.seed, via=spec.via,
-                         config=task.cfg.to_dict())
-            write_atomic(cache_path(out_dir, task.key, task.seed), json.dumps(entry, default=str))
+            store(task, payload)
         if on_session:
             on_session(task, payload)
         if bar is not None:
@@ -185,7 +193,11 @@ def run_sweep(spec: SweepSpec, out_dir: Path, runner: Runner, jobs: Optional[int
         else:
             _run_pool(runner, todo, jobs, finish)
     except KeyboardInterrupt:
-        raise SweepInterrupted(kept=done - len(failures), not_run=len(todo) - done,
+        for path, entry in list(unwritten.items()):  # the Ctrl-C came in the middle of its write: finish it
+            write_atomic(path, json.dumps(entry, default=str))
+        # counted from the cache itself, so the message says exactly what the next run will find
+        kept = sum(read_cache(cache_path(out_dir, t.key, t.seed), t.key) is not None for t in todo)
+        raise SweepInterrupted(kept=kept, not_run=len(todo) - kept - len(failures),
                                cached=len(tasks) - len(todo)) from None
     finally:
         if bar is not None:
@@ -211,6 +223,9 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+MANAGER_JOIN_S = 30.0  # a bound only: the pool's manager thread ends within milliseconds once its workers are gone
+
+
 def _stop_workers(pool) -> None:
     """Drop the pool's queue and end its workers now, mid-session: shutdown(cancel_futures=True) alone cancels
     only what no worker has taken yet, and interpreter exit would still wait for every session already handed
@@ -219,12 +234,18 @@ def _stop_workers(pool) -> None:
     terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14: cancels the queue, ends the workers
     if terminate is not None:
         terminate()
-    else:  # the same, by hand; the executor's table of its workers (pid -> Process), which shutdown() forgets
+    else:  # the same, by hand, from what shutdown() forgets: the table of workers (pid -> Process) and the
+        # manager thread. That thread must be joined here: left running, it closes its wake-up pipe while the
+        # interpreter's exit hook writes to it ("Exception ignored ... OSError: [Errno 9] Bad file descriptor",
+        # 1 exit in ~20 under load), and a second shutdown() no longer knows the thread to wait for.
         workers = list((getattr(pool, "_processes", None) or {}).values())
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
         for proc in workers:
             proc.terminate()
-    pool.shutdown(wait=True)  # now prompt: joins the manager thread and reaps the terminated workers
+        if manager is not None:
+            manager.join(MANAGER_JOIN_S)  # prompt: it sees the workers gone, fails what was queued, and ends
+    pool.shutdown(wait=True)  # reaps the terminated workers
 
 
 def _run_pool(runner: Runner, todo: List[Task], jobs: int, finish) -> None:

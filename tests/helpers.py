@@ -16,6 +16,12 @@ ROOT = Path(__file__).resolve().parents[1]
 RIG = (sys.executable, "-m", "rig.cli")
 TIMEOUT_S = 600  # generous: a whole CLI run on a busy machine
 
+# A rogue's writer can take seconds to be matched with the game's reader (a participant already on the domain is
+# found at its next announcement, up to 3 s apart), and a short session on an idle machine plays ~750 ticks a
+# second: 4-8 rallies can be over before any of its commands reached the game. Sessions that must show the game's
+# own refusals are long enough for the match to happen.
+REFUSAL_EPISODES = 30
+
 
 def default_sigint() -> None:
     """In the child, before exec: SIGINT raises KeyboardInterrupt there, whatever this process inherited."""

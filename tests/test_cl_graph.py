@@ -116,28 +116,25 @@ def _parent_chain_has(pid: int, ancestor: int) -> bool:
 
 
 def attacked_cl_session(cfg, out, mode):
-    """A CL session played while tests/rogue_publisher.py attacks it in MODE (started with the nodes); the report,
-    after checking the rogue lived through it (else the attack never happened)."""
+    """A CL session played while tests/rogue_publisher.py attacks it in MODE; the report, after checking the rogue
+    lived through it (else the attack never happened). The rogue is on the domain before the session's nodes: a
+    participant already there is found by a newcomer at its next announcement (up to 3 s), so a rogue started with
+    the nodes could be matched only near the end of a short session (18 forged frames of ~300 ticks, once)."""
     from rig.session import run_graph_session
     from rig_interfaces.dds import lease_domain, loopback_env
 
-    rogue = {}
     with lease_domain() as lease:
         domain = lease.domain_id
     env = dict(loopback_env(domain), PYTHONPATH=str(ROOT))
-
-    def on_started(pids):
-        rogue["proc"] = python_process(ROOT / "tests" / "rogue_publisher.py", mode, env=env,
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    rogue = python_process(ROOT / "tests" / "rogue_publisher.py", mode, env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        report = run_graph_session(cfg, out, progress=False, domain_id=domain, on_started=on_started,
-                                   lockstep_timeout_s=60)
+        assert rogue.stdout.readline().strip() == "ready", "the rogue did not start"
+        report = run_graph_session(cfg, out, progress=False, domain_id=domain, lockstep_timeout_s=60)
+        alive = rogue.poll() is None
     finally:
-        proc = rogue.get("proc")
-        alive = proc is not None and proc.poll() is None
-        if proc is not None:
-            proc.send_signal(signal.SIGINT)
-            proc.communicate(timeout=10)
+        rogue.send_signal(signal.SIGINT)
+        rogue.communicate(timeout=10)
     assert alive, "the rogue died, so the attack never happened"
     return report
 
@@ -183,7 +180,7 @@ def test_forged_well_formed_frames_never_stimulate(tmp_path, cl_ok):
     assert clean["verdict"] == "COMPLETE", clean["status"]
     report = attacked_cl_session(cfg, tmp_path / "attacked", "forged-frames")
     assert report["verdict"] == "CONTAMINATED" and exit_code(report) == 3
-    assert report["bad_input"]["agent"]["unsigned:/stim/frame"] > 100  # about one per tick
+    assert report["bad_input"]["agent"]["unsigned:/stim/frame"] > 100  # about one per tick (~300 ticks)
     pulses = delivered_pulses(tmp_path / "attacked" / "session.mcap")
     assert pulses and pulses == delivered_pulses(tmp_path / "clean" / "session.mcap")
 

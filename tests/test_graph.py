@@ -20,7 +20,7 @@ from rig.loop import SessionConfig, run_session
 from rig.orchestrator import run_graph
 from rig.session import run_graph_session
 
-from helpers import python_process, rig_process
+from helpers import REFUSAL_EPISODES, python_process, rig_process
 
 pytestmark = pytest.mark.usefixtures("graph_ok")
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,7 +100,7 @@ def test_sigkill_of_the_agent_ends_the_run_with_a_clear_report_and_a_closed_log(
 
 
 def test_malformed_nan_and_out_of_range_inputs_are_counted_and_ignored(tmp_path):
-    cfg = SessionConfig(seed=8, episodes=8)
+    cfg = SessionConfig(seed=8, episodes=REFUSAL_EPISODES)  # the game's own count needs the rogue matched
     with lease_domain() as lease:
         domain = lease.domain_id
     env = dict(loopback_env(domain), PYTHONPATH=str(ROOT))

@@ -21,7 +21,7 @@ from rig_interfaces.config import SessionConfig
 from rig_interfaces.dds import lease_domain, loopback_env
 from rig_interfaces.episode_table import episode_keys, read_episodes_csv
 
-from helpers import python_process
+from helpers import REFUSAL_EPISODES, python_process
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.usefixtures("graph_ok")
@@ -61,10 +61,6 @@ def assert_contaminated_by_the_rogue(report, topic):
     assert f"/rogue on {topic}" in report["foreign_publishers"], report["foreign_publishers"]
 
 
-# A rogue's writer can take seconds to be matched with the game's reader (discovery's retries), and a short
-# session on an idle machine plays ~750 ticks a second: 4 rallies were over in 1.3 s, before any of its commands
-# reached the game. Sessions that must show the game's own refusals are long enough for the match to happen.
-REFUSAL_EPISODES = 30
 
 
 @pytest.fixture(scope="module")

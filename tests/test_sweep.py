@@ -141,6 +141,28 @@ def test_resume_after_a_partial_run_and_a_torn_entry(tmp_path):
     assert tables(tmp_path / "a") == tables(tmp_path / "b")
 
 
+def test_a_ctrl_c_in_the_middle_of_a_cache_write_loses_no_finished_session(tmp_path, monkeypatch):
+    """The interrupt lands while the second session's entry is being written (as a busy machine's fsync can make
+    it): that entry is still written whole, and the count the user is told is what the cache holds."""
+    from experiment import executors
+    from experiment.executors import SweepInterrupted
+
+    real_write, writes = executors.write_atomic, []
+
+    def write_then_interrupt(path, text):
+        writes.append(path)
+        if len(writes) == 2:  # the second entry: Ctrl-C before any byte of it reached the disk
+            raise KeyboardInterrupt
+        real_write(path, text)
+    monkeypatch.setattr(executors, "write_atomic", write_then_interrupt)
+    with pytest.raises(SweepInterrupted) as stop:
+        run_sweep(spec(seeds=(0, 1, 2)), tmp_path, run_session, jobs=1)
+    entries = sorted(tmp_path.glob("cache/*/*.json"))
+    assert len(entries) == 2 and stop.value.kept == 2 and stop.value.not_run == 4
+    assert {e.name for e in entries} == {p.name for p in writes[:2]}
+    assert all(cache.read_cache(e, e.parent.name) is not None for e in entries)
+
+
 def test_a_bad_group_is_refused_before_anything_runs(tmp_path):
     bad = Group("CFL-bad", "cfl", {"memory": 0})  # memory must be >= 1: the agent refuses it
     s = SweepSpec(groups=(bad,) + parse_groups("random"), seeds=(0, 1), episodes=EPISODES)
