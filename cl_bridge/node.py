@@ -412,7 +412,11 @@ class ClBridgeNode(LifecycleNode):
 
     def _realtime_step(self, frame, stamp) -> BridgeStep:
         arrival = self.device.timestamp()
-        self.session_stamp.set_anchor(stamp.sec * 1_000_000_000 + stamp.nanosec, arrival)
+        if self.session_stamp.anchor is None:  # once: /bridge/spikes' time axis, and the neural record's with it
+            stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+            self.session_stamp.set_anchor(stamp_ns, arrival)
+            if self.record is not None:
+                self.record.event("clock_anchor", tick=frame.tick, ts=arrival, stamp_ns=stamp_ns)
         self.reader.arrived(arrival)
         window_start, floor = self.device.ordered_window_start()
         step = self.bridge.on_frame(frame, window_start, read=self.reader.answer_counts, floor_ts=floor)

@@ -17,6 +17,11 @@ k x tick_s + (d - ts) / 25 kHz from the latest anchor at or before it (the first
 LOCKSTEP every anchor lies on one line (tick 0's read window starts at the recording's anchor), so this is exact:
 the spikes of tick k's read window fall in [k x tick_s, (k + 1) x tick_s), as /bridge/spikes counts them. A record
 without anchors gives seconds from the recording's start (`rig_time` False).
+In REALTIME the ticks follow the wall clock, not the device's frames, so the events' anchors do not lie on one
+line (each event's frame is the device's "now" when the bridge handled it). There the bridge writes one
+`clock_anchor` event (the first frame's stamp and its arrival on the device), the anchor its /bridge/spikes
+stamps use (cl_bridge.realtime.SessionStamp): a device frame d maps to stamp_ns / 1e9 + (d - ts) / 25 kHz, for
+every frame, so each window /bridge/spikes counted holds exactly the record's spikes at [end - 60 ms, end).
 """
 from __future__ import annotations
 
@@ -116,6 +121,14 @@ def anchors(events: List[dict]) -> np.ndarray:
     return np.array([(t, d) for d, t in pairs], dtype=np.int64).reshape(-1, 2)
 
 
+def clock_anchor(events: List[dict]) -> Optional[tuple]:
+    """(seconds, device frame) of the REALTIME session's one clock anchor, or None (LOCKSTEP, an older record)."""
+    for e in events:
+        if e.get("event") == "clock_anchor" and isinstance(e.get("stamp_ns"), int) and isinstance(e.get("ts"), int):
+            return e["stamp_ns"] / 1e9, int(e["ts"])
+    return None
+
+
 def session_seconds(frames: np.ndarray, marks: np.ndarray, tick_s: float, fps: int) -> np.ndarray:
     """Device frames -> the session's simulated seconds through the anchors (module docstring)."""
     frames = np.asarray(frames, dtype=np.int64)
@@ -160,10 +173,12 @@ def read_neural_record(path) -> NeuralRecord:
         raise NeuralRecordError(f"{path}: not a readable neural record ({type(exc).__name__}: {exc})") from None
     start_event = next((e for e in events if e.get("event") == "session_start"), {})
     tick_s = float(start_event.get("tick_s", 0.06))
-    marks = anchors(events)
+    marks, clock = anchors(events), clock_anchor(events)
     last_frame = max([duration_frames] + [int(a[-1]) + 1 for a in (spikes.times_s, stims.times_s) if len(a)])
 
     def seconds(rel: np.ndarray) -> np.ndarray:
+        if clock is not None:  # REALTIME: the one anchor the bridge's own stamps use
+            return clock[0] + (np.asarray(rel, dtype=np.int64) + start - clock[1]) / float(fps)
         if len(marks):
             return session_seconds(rel + start, marks, tick_s, fps)
         return np.asarray(rel, dtype=np.float64) / fps
@@ -171,7 +186,7 @@ def read_neural_record(path) -> NeuralRecord:
     span = seconds(np.array([0, last_frame], dtype=np.int64))
     return NeuralRecord(path=path, spikes=SpikeTimes(seconds(spikes.times_s), spikes.channels),
                         stims=SpikeTimes(seconds(stims.times_s), stims.channels), events=events,
-                        rig_time=bool(len(marks)), frames_per_second=fps, start_timestamp=start,
+                        rig_time=bool(len(marks)) or clock is not None, frames_per_second=fps, start_timestamp=start,
                         duration_s=duration_frames / fps, span_s=(float(span[0]), float(span[1])),
                         raw_samples=raw, attributes=attributes)
 

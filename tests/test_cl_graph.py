@@ -115,6 +115,12 @@ def _parent_chain_has(pid: int, ancestor: int) -> bool:
     return False
 
 
+def spikes_per_channel(times, channels, start_s, end_s):
+    """The record's spikes in [start_s, end_s) (session seconds), counted per channel (64)."""
+    inside = (times >= start_s - 1e-9) & (times < end_s - 1e-9)
+    return np.bincount(channels[inside], minlength=64)
+
+
 def attacked_cl_session(cfg, out, mode):
     """A CL session played while tests/rogue_publisher.py attacks it in MODE; the report, after checking the rogue
     lived through it (else the attack never happened). The rogue is on the domain before the session's nodes: a
@@ -371,6 +377,18 @@ def test_a_realtime_session_reads_every_window_once_keeps_its_plans_in_order_and
     assert len(stamps) > 400 and all(g >= window_ns for g in gaps)  # no window twice, none overlapping
     covered = len(stamps) * window_ns / (stamps[-1] - stamps[0] + window_ns)
     assert covered >= 0.99, covered  # the windows cover the recorded span (gaps: the grid's counted re-phasing)
+    # the device's own record, on the same clock anchor: each window /bridge/spikes counted (stamped at its end)
+    # holds exactly the record's spikes of [end - 60 ms, end), channel by channel
+    pytest.importorskip("h5py")
+    from recorder.neural_record import read_neural_record
+
+    times, channels = read_neural_record(out / m["neural_record"]["file"]).spikes
+    windows = [((rec.message.header.stamp.sec * 10**9 + rec.message.header.stamp.nanosec) / 1e9,
+                np.asarray(rec.message.position, dtype=np.int64))
+               for rec in read_messages(str(out / "session.mcap"), ["/bridge/spikes"])]
+    differing = [end for end, counts in windows
+                 if not np.array_equal(spikes_per_channel(times, channels, end - 0.06, end), counts)]
+    assert sum(c.sum() for _, c in windows) > 100 and not differing, f"{len(differing)} of {len(windows)} windows"
 
 
 def test_a_bridged_session_leaves_its_neural_record_named_and_read_by_analyze_and_export_nwb(tmp_path, cl_ok):
@@ -398,8 +416,7 @@ def test_a_bridged_session_leaves_its_neural_record_named_and_read_by_analyze_an
             continue
         stamp = rec.message.header.stamp
         tick = round((stamp.sec + stamp.nanosec / 1e9) / 0.06)
-        inside = (times >= tick * 0.06 - 1e-9) & (times < (tick + 1) * 0.06 - 1e-9)
-        in_record += np.bincount(channels[inside], minlength=64)
+        in_record += spikes_per_channel(times, channels, tick * 0.06, (tick + 1) * 0.06)
         counted += np.asarray(rec.message.position, dtype=np.int64)
     assert counted.sum() > 100 and np.array_equal(in_record, counted)
     assert len(record.stims.times_s) == pulses > 0

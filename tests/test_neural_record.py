@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from recorder.neural import region_rates_from_times
-from recorder.neural_record import (NeuralRecordUnavailable, anchors, find_neural_record, msgpack_text,
-                                    read_neural_record, session_seconds)
+from recorder.neural_record import (NeuralRecordUnavailable, anchors, clock_anchor, find_neural_record,
+                                    msgpack_text, read_neural_record, session_seconds)
 
 msgpack = pytest.importorskip("msgpack")
 
@@ -38,6 +38,16 @@ def test_device_frames_map_to_session_seconds_through_the_latest_anchor():
     marks = anchors([{"tick": 0, "ts": 1000}, {"tick": 100, "ts": 1000 + 100 * 1500 + 250}])
     np.testing.assert_allclose(session_seconds(np.array([1000 + 99 * 1500, 1000 + 100 * 1500 + 250]), marks, 0.06,
                                                25_000), [99 * 0.06, 100 * 0.06])
+
+
+def test_a_realtime_record_has_one_clock_anchor_that_later_events_do_not_move():
+    # the bridge's first frame: stamp 0 at device frame 33045; later events carry the device's "now", off any line
+    events = [{"event": "session_start", "tick": None, "ts": 32_985}, {"event": "rally_start", "tick": 0, "ts": 33_120},
+              {"event": "clock_anchor", "tick": 0, "ts": 33_045, "stamp_ns": 0},
+              {"event": "hit_feedback", "tick": 40, "ts": 33_045 + 40 * 1500 + 310}]
+    assert clock_anchor(events) == (0.0, 33_045)
+    assert clock_anchor([e for e in events if e["event"] != "clock_anchor"]) is None  # LOCKSTEP, older records
+    assert clock_anchor([{"event": "clock_anchor", "ts": "33045", "stamp_ns": 0}]) is None  # not a frame number
 
 
 def test_rates_from_spike_times_count_every_spike_over_the_time_covered():

@@ -11,14 +11,7 @@ from cl_bridge.pulses import Pulse
 
 from helpers import cl_sdk_skip_reason
 
-try:
-    import cl  # noqa: F401  (only whether it imports)
-
-    HAVE_CL = True
-except ImportError:
-    HAVE_CL = False
-
-pytestmark = pytest.mark.skipif(not HAVE_CL, reason="" if HAVE_CL else cl_sdk_skip_reason())
+pytest.importorskip("cl", reason=cl_sdk_skip_reason())
 
 LAYOUT = load_layout(None)
 S4 = LAYOUT.electrodes["s4"][0]
