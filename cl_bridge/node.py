@@ -46,6 +46,7 @@ from rig_interfaces.runtime import (authentic, counted_warning, declare_session_
 from rig_interfaces.seeding import session_streams
 from rig_interfaces.services import LIFECYCLE_OPTIONS, LifecycleGuard, ParameterGuard
 from rig_interfaces.status import Status
+from rig_interfaces.stopping import StuckCallbackStopped
 from stim_encoder.encoding import FrameKind
 
 EXIT_DEVICE_FAULT = 1  # the bridge's exit code after a fatal device fault, or a refused start
@@ -402,6 +403,10 @@ class ClBridgeNode(LifecycleNode):
             step = self._answer_unplanned(frame)
         except Exception as exc:  # the device: an SDK error the fault table calls fatal, or one nobody foresaw
             self.device_fault(describe(exc, "stimulating and reading"))
+            return
+        except StuckCallbackStopped as cut:  # a stop came while the device held this frame (a stalled read) and
+            # its grace ran out: the node ends now; said here in one line, not as the executor's stack
+            self.get_logger().warning(f"stopped while the device held tick {frame.tick}'s frame ({cut})")
             return
         else:
             if frame.kind in ANSWERED:

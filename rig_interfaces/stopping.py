@@ -25,6 +25,12 @@ from typing import Optional
 # SIGKILL, with room for close() (rig.orchestrator's stop).
 STOP_GRACE_S = 2.0
 
+class StuckCallbackStopped(KeyboardInterrupt):
+    """Raised inside a callback still running STOP_GRACE_S after a stop. A callback that knows where it can be
+    stuck (the bridge, in a device read) catches it and returns, so the node says so in one line of its own; one
+    that does not lets it through, and the executor logs it with its stack."""
+
+
 _stops: list = []  # the stop signals this process received, in order
 _state = {"armed": None, "forced": False, "spinning": False}
 
@@ -38,8 +44,8 @@ def obey_stops_between_callbacks(signals, grace_s: Optional[float] = None) -> No
         if _state["forced"]:  # the timer's interrupt: the grace ran out; cut the stuck callback, once
             _state["forced"] = False
             if _state["spinning"]:
-                raise KeyboardInterrupt(f"{signal.Signals(_stops[0]).name}: a callback still running "
-                                        f"{grace_s:g} s after the stop")
+                raise StuckCallbackStopped(f"{signal.Signals(_stops[0]).name}: a callback still running "
+                                           f"{grace_s:g} s after the stop")
             return
         _stops.append(signum)
         if _state["armed"] is None:

@@ -45,6 +45,12 @@ class Stopped(Node):
             print(f"step {step}", flush=True)
         while mode == "stuck":  # a callback waiting on something that never comes (a stalled device read)
             time.sleep(0.05)
+        try:
+            while mode == "stuck-knowing":  # the same, in a callback that knows it can be stuck there (the bridge)
+                time.sleep(0.05)
+        except stopping.StuckCallbackStopped as cut:
+            print(f"stopped while waiting ({cut})", flush=True)
+            return
         print("callback finished", flush=True)
 
     def close(self):
@@ -97,6 +103,16 @@ def test_a_callback_that_never_returns_is_still_stopped(executor):
     done = run_node("stuck", executor)
     assert done.returncode == 0 and "Traceback" not in done.stderr, done
     assert "closed" in done.stdout and "callback finished" not in done.stdout, done
+
+
+@EXECUTORS
+def test_a_stuck_callback_that_catches_the_cut_says_so_itself_and_the_executor_logs_nothing(executor):
+    knowing, plain = run_node("stuck-knowing", executor), run_node("stuck", executor)
+    assert knowing.returncode == 0 and "closed" in knowing.stdout, knowing
+    assert "stopped while waiting (SIGINT: a callback still running 3 s after the stop)" in knowing.stdout, knowing
+    assert "Exception in" not in knowing.stdout + knowing.stderr, knowing
+    if executor == "events":  # the C++ executor logs a callback's escaping exception as FATAL, with its stack
+        assert "Exception in" in plain.stdout + plain.stderr, plain
 
 
 def test_a_close_that_hangs_is_ended_with_its_stack_in_the_log():
