@@ -18,8 +18,10 @@ TIMEOUT_S = 600  # generous: a whole CLI run on a busy machine
 
 # A rogue's writer can take seconds to be matched with the game's reader (a participant already on the domain is
 # found at its next announcement, up to 3 s apart), and a short session on an idle machine plays ~750 ticks a
-# second: 4-8 rallies can be over before any of its commands reached the game. Sessions that must show the game's
-# own refusals are long enough for the match to happen.
+# second: 4-8 rallies can be over before any of its commands reached the game. Sessions that must show what a
+# foreign participant did (the game's own refusals, the recorder naming a foreign publisher: 3 rallies beside 60
+# idle participants were over before the recorder's graph showed the one that publishes, once) are long enough
+# for the match to happen.
 REFUSAL_EPISODES = 30
 
 

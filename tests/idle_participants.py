@@ -25,7 +25,11 @@ def main() -> None:
     for i in range(n):
         context = Context()
         rclpy.init(context=context)
-        contexts.append((context, rclpy.create_node(f"idle_{i}", context=context)))
+        # what matters is the participant (its id, its discovery ports): no parameter services or /rosout, so
+        # each brings 2 endpoints to discover instead of ~15, as a bare DDS participant would (with them, the
+        # recorder's discovery of the 60th took more than the whole 30-rally session, at times, under load)
+        contexts.append((context, rclpy.create_node(f"idle_{i}", context=context, start_parameter_services=False,
+                                                    enable_rosout=False)))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

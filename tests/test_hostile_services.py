@@ -17,6 +17,8 @@ from rig.session import exit_code, run_graph_session
 from rig_interfaces.config import SessionConfig
 from rig_interfaces.dds import lease_domain, loopback_env
 
+from helpers import REFUSAL_EPISODES
+
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.usefixtures("graph_ok")
 NODES = ("pong_game", "stim_encoder", "agent", "recorder")
@@ -122,11 +124,15 @@ def test_a_session_connects_and_plays_with_60_foreign_participants_on_its_domain
                              "--last-publishes"], env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         assert idle.stdout.readline().strip() == f"ready {IDLE}"
-        cfg = SessionConfig(seed=8, episodes=3)
+        cfg = SessionConfig(seed=8, episodes=REFUSAL_EPISODES)  # long enough for the recorder to see idle_59
         report = run_graph_session(cfg, tmp_path, progress=False, domain_id=domain, startup_timeout_s=120.0)
     finally:
         idle.send_signal(signal.SIGINT)
-        idle.wait(60)
+        try:
+            idle.wait(60)
+        except subprocess.TimeoutExpired:  # the helper's own slow exit is not under test: it must not outlive it
+            idle.kill()
+            idle.wait(10)
     assert report["status"] == "completed", report["status"]
     assert f"/idle_{IDLE - 1} on /clock" in report["foreign_publishers"], report["foreign_publishers"]
     assert report["verdict"] == "CONTAMINATED"
