@@ -17,7 +17,8 @@ graph:    ticks/s through the ROS 2 graph (`rig run --agent cl`, LOCKSTEP, cultu
           model, each way of waiting on cl-sdk's simulator (RIG_CL_SIM_WAITS: spin = the SDK's own busy wait,
           polite = cl_bridge.sim_waits) and each rclpy executor (RIG_EXECUTOR: classic, events), with the CPU
           each process spent per tick while the game played, the CPU model and /proc/loadavg; and whether every
-          variant gave the same table (DDS needs loopback: run it inside `unshare -n`, as above).
+          variant gave the same table (DDS needs loopback: run it inside `unshare -n`, as above); and where
+          a tick's wall time went, hop by hop (bench/loop_hops.py).
 evidence: hits per rally over N seeds for the noise source, the culture (with and without plasticity) and the
           rig's random agent (rig.loop.run_session), with a paired comparison against random.
 """
@@ -39,6 +40,7 @@ from typing import Dict, List, Optional
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from loop_hops import summary as hop_summary  # noqa: E402  bench/loop_hops.py
 from procfs import cpu_model, loadavg  # noqa: E402  bench/procfs.py (this script's folder is on sys.path)
 
 
@@ -354,6 +356,7 @@ def play_graph(seed: int, minutes: float, model: str, waits: str, executor: str,
             "ticks_per_s": ticks / play_s, "ticks_per_s_wall": metrics.get("ticks_per_s_wall"),
             "cpu_ms_per_tick": {k: v / ticks * 1e3 for k, v in cpu.items()},
             "status": metrics.get("status"), "load_before": load_before, "load_after": loadavg(),
+            "hops": hop_summary(out / "session.mcap"),
             "table": [metrics.get("metrics"), (out / "episodes.csv").read_text(), metrics.get("message_counts")]}
 
 
@@ -379,6 +382,7 @@ def graph(args) -> None:
                     print(f"  {model:10s} seed {seed:2d} waits {waits:6s} {executor:7s} {r['ticks_per_s']:6.1f} ticks/s "
                           f"(wall {r['ticks_per_s_wall']:5.1f})  cpu/tick {total:5.2f} ms: {cpu}  "
                           f"load {r['load_before']} -> {r['load_after']}  {r['status']}", flush=True)
+                    print(f"    {r['hops']}", flush=True)
     for model in args.models:
         for seed in args.seeds:
             tables = [r["table"] for r in rows if r["model"] == model and r["seed"] == seed]

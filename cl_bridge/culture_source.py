@@ -8,14 +8,21 @@ layout), "plasticity": bool, "params": {the model's parameter: value}, "model": 
 
 The simulator's producer (a subprocess) calls on_stims() with every committed pulse before it asks read() for the
 frames that contain it, and reads in order: exactly what Culture needs. Frames are returned as None (the
-simulator fills zeros): the bridge reads spikes, and a flat trace costs nothing to produce. Spikes carry no
-waveform (samples=None, the SDK's documented "no waveform available"): the SDK gives each its own zero snippet of
-the length it fixes (75 samples in cl-sdk 1.0.0, a private constant), so no length is written here; the mean is
-given (0.0), so the simulator computes none per spike.
+simulator fills zeros): the bridge reads spikes, and a flat trace costs nothing to produce.
+
+Spikes carry no waveform. They are handed to the producer as the SDK's own shared-memory records (SpikeRecord),
+all sharing one read-only zero snippet of the SDK's length (SPIKE_SAMPLES_TOTAL, 75 samples in cl-sdk 1.0.0),
+with the mean given (0.0). The producer accepts such records as they are; a DataSourceSpike with samples=None
+(the documented "no waveform available") would make it build a zero snippet and a record per spike, which took
+~0.19 ms of a ~70-spike window on the serial path of every LOCKSTEP tick (bench/bench_culture_source.py). Both
+names are private to cl-sdk (pinned <1.1): if they are missing the source falls back to DataSourceSpike, which
+gives the same spikes.
 """
 from __future__ import annotations
 
 from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
 
 from cl.sim import DataSourceBatch, DataSourceSpike, DataSourceStim, SimulatorDataSource, SimulatorDataSourceMetadata
 
@@ -23,11 +30,36 @@ from cl_bridge.culture import CHANNEL_COUNT, CultureLayout
 from cl_bridge.cultures import DEFAULT_MODEL, make_culture
 from cl_bridge.sim_waits import install_simulator_waits
 
+try:  # cl-sdk's shared-memory spike record and its waveform length (private to the SDK: see the docstring)
+    from cl._sim._data_buffer import SPIKE_SAMPLES_TOTAL, SpikeRecord
+except ImportError:  # another cl-sdk: the public type, converted by the producer
+    SpikeRecord, SPIKE_SAMPLES_TOTAL = None, 0
+
 # this module is imported by the simulator's producer process: its wait for the next read sleeps rather than
 # spins (cl_bridge.sim_waits), so that an idle producer leaves the graph's nodes their CPU
 install_simulator_waits(("cl._sim._data_producer",))
 
-__all__ = ["CultureSource", "make_source"]
+__all__ = ["CultureSource", "make_source", "spike_list"]
+
+
+def _no_waveform():
+    """The one zero snippet every spike shares: read-only, so no spike's samples can be changed through another."""
+    zeros = np.zeros(SPIKE_SAMPLES_TOTAL, dtype=np.float32)
+    zeros.flags.writeable = False
+    return zeros
+
+
+_NO_WAVEFORM = _no_waveform() if SpikeRecord is not None else None
+
+
+def spike_list(timestamps: Sequence[int], channels: Sequence[int]) -> list:
+    """The producer's spikes for these (frame, channel) pairs: SpikeRecords where the SDK has them, else
+    DataSourceSpikes with no waveform."""
+    if SpikeRecord is not None:
+        return [SpikeRecord(timestamp=t, channel=c, channel_mean_sample=0.0, samples=_NO_WAVEFORM)
+                for t, c in zip(timestamps, channels)]
+    return [DataSourceSpike(timestamp=t, channel=c, samples=None, channel_mean_sample=0.0)
+            for t, c in zip(timestamps, channels)]
 
 
 class CultureSource(SimulatorDataSource):
@@ -67,9 +99,7 @@ class CultureSource(SimulatorDataSource):
         ts, ch = self.culture.spikes(from_timestamp, frame_count)
         if ts.size == 0:
             return DataSourceBatch(frames=None)
-        spikes = [DataSourceSpike(timestamp=t, channel=c, samples=None, channel_mean_sample=0.0)
-                  for t, c in zip(ts.tolist(), ch.tolist())]
-        return DataSourceBatch(frames=None, spikes=spikes)
+        return DataSourceBatch(frames=None, spikes=spike_list(ts.tolist(), ch.tolist()))
 
 
 def make_source(seed: int = 0, layout: Optional[Mapping[str, Any]] = None, plasticity: bool = False,

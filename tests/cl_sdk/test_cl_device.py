@@ -186,14 +186,16 @@ def test_evoked_spikes_fall_in_the_same_window_in_accelerated_time():
 
 
 @needs_cl
-def test_the_network_culture_runs_behind_the_simulator_as_it_runs_directly():
-    """culture_model network through cl-sdk's simulator: the same spikes as the same culture read directly
-    (DirectCultureDevice) for the same pulses."""
+@pytest.mark.parametrize("model", ["projection", "network"])
+def test_each_culture_runs_behind_the_simulator_as_it_runs_directly(model):
+    """Each culture model through cl-sdk's simulator (its spikes handed to the producer as the SDK's own records,
+    culture_source.spike_list): the same spikes as the same culture read directly (DirectCultureDevice) for the
+    same pulses."""
     from cl_bridge.culture import CultureLayout, DirectCultureDevice
+    from cl_bridge.cultures import make_culture
     from cl_bridge.device import device_seeds
-    from cl_bridge.network import NetworkCulture
 
-    cfg = culture_config(LAYOUT, False, {}, model="network")
+    cfg = culture_config(LAYOUT, False, {}, model=model)
     pulses = [Pulse(S[4], 10_000, 200, 1.125)]
     with ClDevice(7, "culture", culture_config=cfg, allowed_channels=LAYOUT.stimulable_channels) as device:
         sim = []
@@ -202,7 +204,7 @@ def test_the_network_culture_runs_behind_the_simulator_as_it_runs_directly():
             device.stimulate(pulses, ws)
             sim.append(device.read_spike_counts(ws, FRAMES_PER_WINDOW))
         origin, lag = device.origin, device.readout_lag
-    direct = DirectCultureDevice(NetworkCulture(CultureLayout.of(LAYOUT), device_seeds(7)[1]))
+    direct = DirectCultureDevice(make_culture(CultureLayout.of(LAYOUT), device_seeds(7)[1], model=model))
     direct.origin = origin
     ref = []
     for k in range(40):
@@ -356,3 +358,24 @@ def test_the_bridge_makes_no_cyclic_garbage_per_frame_while_cl_has_gc_off():
         assert bridge.delivered > 0
         unreachable = gc.collect()
     assert unreachable < ticks // 100, f"{unreachable} objects in reference cycles after {ticks} ticks"
+
+
+@needs_cl
+def test_the_culture_sources_spikes_are_the_sdks_records_with_one_read_only_empty_waveform():
+    """culture_source.spike_list: what the producer packs as it is, each spike's frame and channel kept, the
+    waveform the SDK's length, all zeros, and not writable through any spike."""
+    from cl._sim._data_buffer import SPIKE_SAMPLES_TOTAL, SpikeRecord
+
+    from cl_bridge.culture_source import spike_list
+
+    spikes = spike_list([3, 3, 1499], [0, 63, 7])
+    assert [type(s) for s in spikes] == [SpikeRecord] * 3
+    assert [(s.timestamp, s.channel, s.channel_mean_sample) for s in spikes] == [(3, 0, 0.0), (3, 63, 0.0),
+                                                                                  (1499, 7, 0.0)]
+    with pytest.raises(ValueError):
+        spikes[0].samples[0] = 1.0
+    buf = bytearray(SpikeRecord.SIZE)
+    spikes[2].pack_into(buf, 0)
+    back = SpikeRecord.unpack_from(buf, 0)
+    assert (back.timestamp, back.channel) == (1499, 7)
+    assert back.samples.shape == (SPIKE_SAMPLES_TOTAL,) and not back.samples.any()
