@@ -13,10 +13,10 @@ simulator fills zeros): the bridge reads spikes, and a flat trace costs nothing 
 Spikes carry no waveform. They are handed to the producer as the SDK's own shared-memory records (SpikeRecord),
 all sharing one read-only zero snippet of the SDK's length (SPIKE_SAMPLES_TOTAL, 75 samples in cl-sdk 1.0.0),
 with the mean given (0.0). The producer accepts such records as they are; a DataSourceSpike with samples=None
-(the documented "no waveform available") would make it build a zero snippet and a record per spike, which took
-~0.19 ms of a ~70-spike window on the serial path of every LOCKSTEP tick (bench/bench_culture_source.py). Both
-names are private to cl-sdk (pinned <1.1): if they are missing the source falls back to DataSourceSpike, which
-gives the same spikes.
+(the documented "no waveform available") would make it build a zero snippet and a record per spike: ~80 us
+more for a projection window's ~36 spikes, on the serial path of every LOCKSTEP tick
+(bench/bench_culture_source.py). Both names are private to cl-sdk (pinned <1.1): if they are missing the source
+falls back to DataSourceSpike, which gives the same spikes.
 """
 from __future__ import annotations
 

@@ -379,3 +379,17 @@ def test_the_culture_sources_spikes_are_the_sdks_records_with_one_read_only_empt
     back = SpikeRecord.unpack_from(buf, 0)
     assert (back.timestamp, back.channel) == (1499, 7)
     assert back.samples.shape == (SPIKE_SAMPLES_TOTAL,) and not back.samples.any()
+
+
+@needs_cl
+def test_without_the_sdks_record_type_the_culture_source_gives_the_documented_spikes(monkeypatch):
+    """Another cl-sdk without the private names: the same spikes as DataSourceSpikes with no waveform."""
+    from cl.sim import DataSourceSpike
+
+    from cl_bridge import culture_source
+
+    monkeypatch.setattr(culture_source, "SpikeRecord", None)
+    spikes = culture_source.spike_list([3, 1499], [0, 7])
+    assert [type(s) for s in spikes] == [DataSourceSpike] * 2
+    assert [(s.timestamp, s.channel, s.samples, s.channel_mean_sample) for s in spikes] == [(3, 0, None, 0.0),
+                                                                                          (1499, 7, None, 0.0)]
