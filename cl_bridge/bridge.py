@@ -78,11 +78,15 @@ class ClBridge:
         return self.scheduler.drop_held()
 
     def on_frame(self, frame: Frame, window_start_ts: int, read_ts: Optional[int] = None,
-                 read: Optional[Callable[[], np.ndarray]] = None, floor_ts: Optional[int] = None) -> BridgeStep:
+                 read: Optional[Callable[[], np.ndarray]] = None, floor_ts: Optional[int] = None,
+                 before_read: Optional[Callable[[List[Pulse]], None]] = None) -> BridgeStep:
         """read_ts: where the decoded window starts, if not at the stimulated one. read: REALTIME, where a tiling
         reader records every window (cl_bridge.realtime): an answered frame decodes read()'s counts, and no
         frame reads a window of its own (spike_counts is then None). floor_ts: REALTIME, the earliest onset that
-        keeps the SDK's timestamp order (cl_bridge.realtime.order_floor)."""
+        keeps the SDK's timestamp order (cl_bridge.realtime.order_floor). before_read: called with the pulses
+        given, once the device has them (in accelerated time: its plans run) and before a frame that reads
+        waits for its window, so that the caller can report them while the device makes the window; not called
+        when nothing was given or the frame reads nothing."""
         skipped_before = Counter(self.scheduler.skipped)
         floor_us = None if floor_ts is None else int(floor_ts) * FRAME_US
         planned = self.scheduler.plan(frame, window_start_ts * FRAME_US, floor_us)  # the device's clock, in us
@@ -96,6 +100,11 @@ class ClBridge:
         self.delivered += delivered
         counts, motor = None, None
         kind = FrameKind(frame.kind)
+        if before_read is not None and given and (kind in ANSWERED if read is not None else kind in READ_WINDOW):
+            flush = getattr(self.device, "flush", None)
+            if flush is not None:  # accelerated time: the window's plans run now rather than inside the read
+                flush()
+            before_read(given)
         if read is not None:
             if kind in ANSWERED:
                 motor = decode_motor(check_spike_counts(read()), self.layout)

@@ -27,6 +27,7 @@ import rig_interfaces.startup  # noqa: F401  first: run as a process, a stop dur
 import math
 import threading
 import time
+from functools import partial
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
@@ -78,6 +79,7 @@ class ClBridgeNode(LifecycleNode):
         self.device_refused = {}  # the device's refusals by reason, taken when it is closed
         self.device, self.bridge, self.active = None, None, False
         self.cmd_pub = self.spikes_pub = self.stim_pub = self.frame_sub = None
+        self._stim_sent = False  # whether this frame's pulses are on /bridge/stim already (_publish_stim)
         # REALTIME (cl_bridge.realtime): a reader that tiles the device's time, its timer, the session's stamps
         self.reader, self.read_timer, self.session_stamp = None, None, SessionStamp()
         self.read_account, self.realtime_summary = IntervalAccount(), None
@@ -388,15 +390,17 @@ class ClBridgeNode(LifecycleNode):
         if reason is not None:  # the rig's own envelope first, then every pulse against the CL limits
             counted_warning(self, self.bad_input, "refused_frames", f"refused a stimulation frame: {reason}")
             return
+        self._stim_sent = False
+        report = partial(self._publish_stim, frame.kind, msg.header.stamp)  # /bridge/stim while the window is made
         try:
             if self.realtime and self.reader is not None:  # cl_bridge.realtime: stimulated in the next window,
                 # no pulse before the last plan run, answered from the latest window of the tiling
-                step = self._realtime_step(frame, msg.header.stamp)
+                step = self._realtime_step(frame, msg.header.stamp, report)
             elif self.realtime:  # a device without read_windows (a test's): the latest window, read by the frame
                 step = self.bridge.on_frame(frame, self.device.next_window_start(),
-                                            read_ts=self.device.latest_window_start())
+                                            read_ts=self.device.latest_window_start(), before_read=report)
             else:  # LOCKSTEP on the simulator's accelerated time: tick k's window is origin + k * 1500 frames
-                step = self.bridge.on_frame(frame, self.device.window_start(frame.tick))
+                step = self.bridge.on_frame(frame, self.device.window_start(frame.tick), before_read=report)
         except ValueError as exc:  # a tick gone back, a second sensory frame of one tick: nothing is delivered,
             # but an answered frame is answered (from its window, or 'stay' if the device no longer has it)
             counted_warning(self, self.bad_input, "unplayable_frames", f"stimulation not given: {exc}")
@@ -415,7 +419,7 @@ class ClBridgeNode(LifecycleNode):
                 self.record.on_frame(frame.kind.value, frame.tick, len(step.delivered), self._tick_ts)
         self._publish(step, frame.kind, msg.header.stamp)
 
-    def _realtime_step(self, frame, stamp) -> BridgeStep:
+    def _realtime_step(self, frame, stamp, report) -> BridgeStep:
         arrival = self.device.timestamp()
         if self.session_stamp.anchor is None:  # once: /bridge/spikes' time axis, and the neural record's with it
             stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -424,7 +428,8 @@ class ClBridgeNode(LifecycleNode):
                 self.record.event("clock_anchor", tick=frame.tick, ts=arrival, stamp_ns=stamp_ns)
         self.reader.arrived(arrival)
         window_start, floor = self.device.ordered_window_start()
-        step = self.bridge.on_frame(frame, window_start, read=self.reader.answer_counts, floor_ts=floor)
+        step = self.bridge.on_frame(frame, window_start, read=self.reader.answer_counts, floor_ts=floor,
+                                    before_read=report)
         first = window_start + min(p.at_us for p in step.delivered) // FRAME_US if step.delivered else None
         self.reader.stimulated(arrival, window_start, first)
         return step
@@ -502,11 +507,19 @@ class ClBridgeNode(LifecycleNode):
                 self.reader.command_sent(self.device.timestamp())
             self.cmd_pub.publish(sign(c.CMD_TOPIC, c.motor_to_msg(step.motor, stamp)))
             self.work_done += 1  # commands sent: the heartbeat's count (rig.liveness)
-        if step.delivered:
-            self.stim_pub.publish(sign(c.BRIDGE_STIM_TOPIC, c.stim_to_msg(
-                [c.DeliveredPulse(p.channel, p.at_us, p.phase_us, p.current_uA) for p in step.delivered], kind, stamp)))
+        if step.delivered and not self._stim_sent:  # a frame that reads nothing: its pulses are reported here
+            self._publish_stim(kind, stamp, step.delivered)
         if step.spike_counts is not None:
             self.spikes_pub.publish(sign(c.BRIDGE_SPIKES_TOPIC, c.spikes_to_msg(step.spike_counts, stamp)))
+
+    def _publish_stim(self, kind: FrameKind, stamp, delivered) -> None:
+        """The pulses one frame gave, on /bridge/stim: before its window is read where the frame reads one (the
+        bridge's before_read), so that signing and sending them overlaps the device making the window rather
+        than the game's next tick; after it, in _publish, where it reads none."""
+        self._link()
+        self.stim_pub.publish(self.trust.sign(c.BRIDGE_STIM_TOPIC, c.stim_to_msg(
+            [c.DeliveredPulse(p.channel, p.at_us, p.phase_us, p.current_uA) for p in delivered], kind, stamp)))
+        self._stim_sent = True
 
     def close(self) -> None:
         """At the end of the session: stimulation stopped first, the last answers acknowledged, then the device

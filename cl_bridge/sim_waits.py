@@ -15,6 +15,13 @@ such calls starts a new wait). Every other call goes to the real `time`. What is
 simulator produces, is unchanged: only how the waiting process gives up its CPU. A reply is at most SPIN_MAX_S
 later than with the spin, which is far below a tick's budget.
 
+Linux lets a sleep end up to the thread's timer slack late, 50 us by default, so that wake-ups can be merged:
+measured here, a 20 us or a 200 us sleep ended 82-84 us late by the median; with a slack of 1 us, 27-29 us late.
+Two such waits lie on every LOCKSTEP tick's serial path (the producer noticing the read request, the reader
+noticing the window), so the first polite sleep of each thread sets that thread's slack to TIMER_SLACK_NS
+(prctl PR_SET_TIMERSLACK; only the waiting threads and threads they start later, only with the simulator;
+where prctl is missing nothing changes).
+
 Simulator only, and only the two modules named here (cl_bridge.device installs it in the bridge's process when it
 opens the simulator; cl_bridge.culture_source in the producer, which imports it). The pin of cl-sdk (< 1.1)
 covers these internals; `install` checks that the module has the `time` it replaces and otherwise does nothing.
@@ -23,11 +30,13 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time as _time
 import types
-from typing import Iterable
+from typing import Iterable, Optional
 
-__all__ = ["PoliteTime", "install", "install_simulator_waits", "SIMULATOR_WAIT_MODULES", "WAITS_ENV"]
+__all__ = ["PoliteTime", "install", "install_simulator_waits", "set_timer_slack", "SIMULATOR_WAIT_MODULES",
+           "WAITS_ENV"]
 
 # `RIG_CL_SIM_WAITS=spin` leaves cl-sdk's busy waits as they are (bench/bench_cl_bridge.py graph compares both)
 WAITS_ENV = "RIG_CL_SIM_WAITS"
@@ -35,6 +44,18 @@ WAITS_ENV = "RIG_CL_SIM_WAITS"
 SPIN_START_S = 20e-6  # the first real sleep of a wait: about one scheduler wake-up
 SPIN_MAX_S = 200e-6  # the longest: a reply is at most this late (a LOCKSTEP tick is milliseconds)
 RESET_AFTER_S = 1e-3  # sleep(0) calls further apart than this belong to different waits
+TIMER_SLACK_NS = 1_000  # a waiting thread's timer slack: how late the kernel may end its sleeps (default 50 us)
+_PR_SET_TIMERSLACK = 29  # linux/prctl.h
+
+
+def set_timer_slack(ns: int) -> bool:
+    """The calling thread's timer slack, in ns (Linux prctl); -> whether it was set."""
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, int(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # no libc prctl (not Linux)
+        return False
 
 # the cl-sdk 1.0 modules whose wait loops spin on time.sleep(0): the reader's and the producer's
 SIMULATOR_WAIT_MODULES = ("cl._sim._data_buffer", "cl._sim._data_producer")
@@ -45,10 +66,13 @@ class PoliteTime(types.ModuleType):
     `sleep` and `clock` are the real ones unless a test gives its own."""
 
     def __init__(self, start_s: float = SPIN_START_S, max_s: float = SPIN_MAX_S,
-                 reset_after_s: float = RESET_AFTER_S, sleep=_time.sleep, clock=_time.perf_counter) -> None:
+                 reset_after_s: float = RESET_AFTER_S, sleep=_time.sleep, clock=_time.perf_counter,
+                 timer_slack_ns: Optional[int] = TIMER_SLACK_NS, set_slack=set_timer_slack) -> None:
         super().__init__("time")
         self.start_s, self.max_s, self.reset_after_s = start_s, max_s, reset_after_s
         self._sleep, self._clock = sleep, clock
+        self.timer_slack_ns, self._set_slack = timer_slack_ns, set_slack
+        self._slack_set = threading.local()  # per thread: the slack is a thread's, not the process's
         self._next_s = start_s
         self._last = -math.inf
         self.yields = 0  # sleep(0) calls turned into real sleeps
@@ -59,6 +83,9 @@ class PoliteTime(types.ModuleType):
     def sleep(self, seconds: float) -> None:
         if seconds != 0:
             return self._sleep(seconds)
+        if self.timer_slack_ns is not None and not getattr(self._slack_set, "done", False):
+            self._slack_set.done = True
+            self._set_slack(self.timer_slack_ns)
         if self._clock() - self._last > self.reset_after_s:
             self._next_s = self.start_s  # a new wait: start short again
         self.yields += 1

@@ -69,6 +69,35 @@ def test_a_sensory_frame_stimulates_its_window_then_reads_it_and_decodes():
     assert step.refused == {} and step.skipped == {}
 
 
+class FlushingDevice(FakeDevice):
+    """A device that holds its plans until they are flushed (accelerated time, as ClDevice does)."""
+
+    def flush(self):
+        self.calls.append(("flush",))
+        return 0
+
+
+def test_the_pulses_given_are_reported_once_the_plans_run_and_before_the_window_is_read():
+    b, dev = bridge(FlushingDevice())
+    reported = []
+    step = b.on_frame(frame(3, s6=(41, 75, 200)), ts(3),
+                      before_read=lambda given: reported.append((list(given), [c[0] for c in dev.calls])))
+    assert reported == [(step.delivered, ["stimulate", "flush"])]  # after the plans ran, before the read
+    assert [c[0] for c in dev.calls] == ["stimulate", "flush", "read"] and step.motor == 1.0
+    # a hit burst reads nothing: not reported before a read (the node reports it after)
+    hit = b.on_frame(frame(4, FrameKind.PREDICTABLE, **{f"s{i}": (100, 75, 200) for i in range(8)}), ts(4),
+                     before_read=lambda given: reported.append("hit"))
+    assert len(reported) == 1 and len(hit.delivered) == 48
+    # the next none frame gives the burst's held pulses and reads: reported; one that gives nothing is not
+    rest = b.on_frame(Frame.empty(5), ts(5), before_read=lambda given: reported.append(len(given)))
+    empty = b.on_frame(Frame.empty(6), ts(6), before_read=lambda given: reported.append("none"))
+    assert reported[1:] == [32] and len(rest.delivered) == 32 and empty.delivered == []
+    # a miss pulse reads its window: reported first
+    miss = b.on_frame(frame(20, FrameKind.UNPREDICTABLE, s2=(5, 150, 200)), ts(20),
+                      before_read=lambda given: reported.append(list(given)))
+    assert reported[-1] == miss.delivered and dev.calls[-1][0] == "read"
+
+
 def test_the_motor_signal_follows_the_caricature_culture():
     b, _ = bridge()
     assert b.on_frame(frame(0, s1=(30, 75, 200)), ts(0)).motor == -1.0  # only down spikes

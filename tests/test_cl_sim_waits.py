@@ -1,4 +1,6 @@
 """cl_bridge.sim_waits: cl-sdk's simulator poll loops yield by sleeping, not by spinning (pure: no cl-sdk needed)."""
+import sys
+import threading
 import time
 import types
 
@@ -22,7 +24,8 @@ class FakeClock:
 
 
 def polite(clock):
-    return PoliteTime(start_s=20e-6, max_s=200e-6, reset_after_s=1e-3, sleep=clock.sleep, clock=clock)
+    return PoliteTime(start_s=20e-6, max_s=200e-6, reset_after_s=1e-3, sleep=clock.sleep, clock=clock,
+                      timer_slack_ns=None)  # the test process's threads keep their slack
 
 
 def test_a_poll_loops_yield_sleeps_for_real_growing_to_a_cap():
@@ -69,3 +72,40 @@ def test_the_spin_can_be_kept_for_a_comparison(monkeypatch):
     assert install_simulator_waits(("json",)) == 0
     monkeypatch.delenv(sim_waits.WAITS_ENV)
     assert install_simulator_waits(("no_such_module_here",)) == 0  # absent (no cl-sdk): nothing to do
+
+
+def test_each_waiting_thread_sets_its_timer_slack_once():
+    clock, calls = FakeClock(), []
+    t = PoliteTime(sleep=clock.sleep, clock=clock, timer_slack_ns=1_000,
+                   set_slack=lambda ns: calls.append((threading.get_ident(), ns)))
+    for _ in range(3):
+        t.sleep(0)
+    t.sleep(0.5)  # a real sleep: not a poll loop's yield
+    worker = threading.Thread(target=lambda: [t.sleep(0) for _ in range(2)])
+    worker.start()
+    worker.join()
+    assert [ns for _, ns in calls] == [1_000, 1_000] and calls[0][0] != calls[1][0]
+    quiet = PoliteTime(sleep=clock.sleep, clock=clock, timer_slack_ns=None, set_slack=calls.append)
+    quiet.sleep(0)
+    assert len(calls) == 2  # None: the thread's slack is left as it is
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="timer slack is Linux's")
+def test_the_timer_slack_is_set_for_the_waiting_thread_only():
+    import ctypes
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    get_slack, set_slack = (lambda: prctl(30, 0, 0, 0, 0)), (lambda ns: prctl(29, ns, 0, 0, 0))  # PR_GET/SET_
+    before = get_slack()
+    seen = {}
+
+    def wait():
+        set_slack(50_000)  # the kernel's default, whatever this thread inherited
+        PoliteTime(sleep=lambda s: None).sleep(0)
+        seen["waiter"] = get_slack()
+
+    thread = threading.Thread(target=wait)
+    thread.start()
+    thread.join()
+    assert seen["waiter"] == sim_waits.TIMER_SLACK_NS
+    assert get_slack() == before  # the thread that started it keeps its own
