@@ -72,7 +72,7 @@ class PoliteTime(types.ModuleType):
         self.start_s, self.max_s, self.reset_after_s = start_s, max_s, reset_after_s
         self._sleep, self._clock = sleep, clock
         self.timer_slack_ns, self._set_slack = timer_slack_ns, set_slack
-        self._slack_set = threading.local()  # per thread: the slack is a thread's, not the process's
+        self._thread = threading.local()  # per thread: the slack is a thread's, not the process's
         self._next_s = start_s
         self._last = -math.inf
         self.yields = 0  # sleep(0) calls turned into real sleeps
@@ -83,8 +83,8 @@ class PoliteTime(types.ModuleType):
     def sleep(self, seconds: float) -> None:
         if seconds != 0:
             return self._sleep(seconds)
-        if self.timer_slack_ns is not None and not getattr(self._slack_set, "done", False):
-            self._slack_set.done = True
+        if self.timer_slack_ns is not None and not getattr(self._thread, "slack_set", False):
+            self._thread.slack_set = True
             self._set_slack(self.timer_slack_ns)
         if self._clock() - self._last > self.reset_after_s:
             self._next_s = self.start_s  # a new wait: start short again
